@@ -69,7 +69,7 @@ class PlantModels:
     """Equilibria and linear models of one eye description (module doc)."""
 
     def __init__(self, description: EyeDescription, path: str = "wrapped", equilibrium_margin_n: float = 0.5):
-        if not 0.0 <= equilibrium_margin_n < description.cables.pretension_n:
+        if not 0.0 <= equilibrium_margin_n < np.min(description.cables.pretension_n):
             raise ValueError(f"equilibrium_margin_n must be in [0, pretension), got {equilibrium_margin_n}")
         self.description = description
         self.model = EyeModel.from_description(description, path=path)

@@ -24,6 +24,7 @@ from typing import Mapping
 
 import numpy as np
 
+from .calibration import apply_calibration, load_calibration
 from .fields import DescriptionError, Fields, Provenance
 from .frames import MUSCLES
 
@@ -62,13 +63,22 @@ class MuscleGeometry:
 
 @dataclass(frozen=True)
 class CableSpec:
-    """Cable and spindle: ``tension = k · max(0, l_path + r·u − l0)`` (paper 003 eqs 4–5)."""
+    """Cable and spindle: ``tension = k · max(0, l_path + r·(u + z) − l0)`` (paper 003 eqs 4–5).
+
+    Nominal: one stiffness and pretension for all cables and no zero offsets. A calibrated
+    description (:func:`eye_description.calibration.apply_calibration`) holds per-cable (6,)
+    arrays of ``stiffness_n_per_m``, ``pretension_n``, ``zero_offset_rad`` (the spindle angle at
+    which the encoder reads 0) and ``current_to_tension_n_per_a``; ``None`` there means
+    ``Kt / spindle radius``.
+    """
 
     spindle_radius_m: float
-    stiffness_n_per_m: float
-    pretension_n: float
+    stiffness_n_per_m: float | np.ndarray
+    pretension_n: float | np.ndarray
     min_tension_n: float
     max_tension_n: float
+    zero_offset_rad: float | np.ndarray = 0.0
+    current_to_tension_n_per_a: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -153,6 +163,8 @@ class EyeDescription:
     camera: object = None
     panel: object = None
     provenance: Mapping[str, Provenance] = field(default_factory=dict)
+    #: The calibration overlay applied to the nominal files (``None``: the nominal robot).
+    calibration: object = None
 
 
 def _config_path(name: str) -> Path:
@@ -278,12 +290,15 @@ def load_nori(fields: Fields) -> NoriEye:
 
 
 def load_description(path: str | Path | None = None, *, motors_path: str | Path | None = None,
-                     nori_path: str | Path | None = None, with_camera: bool = True) -> EyeDescription:
+                     nori_path: str | Path | None = None, with_camera: bool = True,
+                     calibration: str | Path | None = None) -> EyeDescription:
     """Load the robot's description: the packaged YAML by default, or the given files.
 
     ``path`` is the eye file (eyeball, geometry, cables). The camera and panel come from
     :func:`eye_description.camera.load_camera_and_panel` when that module is installed and
-    ``with_camera`` is true.
+    ``with_camera`` is true. ``calibration`` is a calibration overlay file
+    (:mod:`eye_description.calibration`) applied to the nominal description; without it the
+    description is the nominal one.
     """
     eye_fields = Fields.from_file(path or _config_path("eye.yaml"))
     motor_fields = Fields.from_file(motors_path or _config_path("motors.yaml"))
@@ -303,7 +318,10 @@ def load_description(path: str | Path | None = None, *, motors_path: str | Path 
     camera = panel = None
     if with_camera:
         camera, panel = _load_camera_and_panel()
-    return EyeDescription(**description, camera=camera, panel=panel, provenance=provenance)
+    nominal = EyeDescription(**description, camera=camera, panel=panel, provenance=provenance)
+    if calibration is None:
+        return nominal
+    return apply_calibration(nominal, load_calibration(calibration, nominal))
 
 
 def _load_camera_and_panel():

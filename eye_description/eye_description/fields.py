@@ -141,6 +141,28 @@ class Fields:
         array.setflags(write=False)
         return array
 
+    def uncertain_array(self, key: str, unit: str, shape: tuple[int, ...], low: float = -math.inf,
+                        high: float = math.inf, *, low_inclusive: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """An :meth:`array` quantity with a standard ``uncertainty`` (same unit and shape, finite, ≥ 0).
+
+        The leaf is ``{value, unit, uncertainty, source}`` (the calibration overlay's format).
+        """
+        path = self._child_path(key)
+        value = self.array(key, unit, shape, low, high, low_inclusive=low_inclusive)
+        raw = self.data[key]
+        if "uncertainty" not in raw:
+            raise DescriptionError(f"{path}.uncertainty", "missing (every calibrated value states its uncertainty)")
+        try:
+            uncertainty = np.asarray(raw["uncertainty"], dtype=float)
+        except (TypeError, ValueError) as error:
+            raise DescriptionError(f"{path}.uncertainty", f"must be numeric: {error}") from error
+        if uncertainty.shape != value.shape:
+            raise DescriptionError(f"{path}.uncertainty", f"must have the value's shape {value.shape}, "
+                                   f"got {uncertainty.shape}")
+        _check_range(f"{path}.uncertainty", uncertainty, 0.0, math.inf, True)
+        uncertainty.setflags(write=False)
+        return value, uncertainty
+
 
 def _check_range(path: str, values: np.ndarray, low: float, high: float, low_inclusive: bool) -> None:
     if not np.all(np.isfinite(values)):

@@ -51,7 +51,7 @@ class EyeModel:
     head_point_m: np.ndarray         # (6, 3) C_m, head frame
     radius_m: float
     path: str
-    stiffness_n_per_m: float
+    stiffness_n_per_m: float | np.ndarray   # scalar, or (6,) per cable (a calibrated description)
     spindle_radius_m: float
     rest_length_m: np.ndarray        # (6,) l0_m
     inertia: np.ndarray              # (3, 3)
@@ -60,13 +60,17 @@ class EyeModel:
     orbital_stiffness_n_m_per_rad: float
     min_tension_n: float
     max_tension_n: float
-    pretension_n: float
+    pretension_n: float | np.ndarray        # scalar, or (6,) per cable
     motor_limits_rad: tuple[float, float]
     muscles: tuple[str, ...]
 
     @classmethod
     def from_description(cls, description: EyeDescription, path: str = "wrapped", **overrides) -> "EyeModel":
-        """The model of ``description`` with the given cable path; ``overrides`` replace fields (e.g. damping)."""
+        """The model of ``description`` with the given cable path; ``overrides`` replace fields (e.g. damping).
+
+        Motor angles are the encoders': with a spindle zero offset ``z`` (a calibrated description)
+        the spindle turns to ``u + z``, which is the rest length ``l0 − r_s z``.
+        """
         if path not in PATH_MODELS:
             raise ValueError(f"cable path must be one of {PATH_MODELS}, got {path!r}")
         eyeball, cables, muscles = description.eyeball, description.cables, description.muscles
@@ -75,7 +79,8 @@ class EyeModel:
         fields = dict(
             insertion_eye_m=muscles.insertion_eye_m, head_point_m=muscles.head_point_m, radius_m=eyeball.radius_m,
             path=path, stiffness_n_per_m=cables.stiffness_n_per_m, spindle_radius_m=cables.spindle_radius_m,
-            rest_length_m=primary_length - cables.pretension_n / cables.stiffness_n_per_m,
+            rest_length_m=(primary_length - cables.pretension_n / cables.stiffness_n_per_m
+                           - cables.spindle_radius_m * np.asarray(cables.zero_offset_rad, dtype=float)),
             inertia=eyeball.inertia_kg_m2, inertia_inverse=np.linalg.inv(eyeball.inertia_kg_m2),
             damping_n_m_s=eyeball.damping_n_m_s, orbital_stiffness_n_m_per_rad=eyeball.orbital_stiffness_n_m_per_rad,
             min_tension_n=cables.min_tension_n, max_tension_n=cables.max_tension_n, pretension_n=cables.pretension_n,
@@ -274,7 +279,7 @@ class SingleEyeStepper:
             # Every cable wraps (the usual case): l = offset_w + r·θ and t·g = −k·stretch·r n/|n|.
             n_norm = np.sqrt(model._r2_rho2 - pc * pc)
             stretch = np.maximum(model.radius_m * np.arctan2(n_norm, pc) + offset, 0.0)
-            tx, ty, tz = ((stretch / n_norm) @ n * self._k_r).tolist()
+            tx, ty, tz = ((stretch * self._k_r / n_norm) @ n).tolist()
         else:
             length, factor = model._lengths_and_factors(pc)
             stretch = np.maximum(length + (offset - model._wrap_offset), 0.0)
