@@ -15,6 +15,9 @@ exactly one JSON object on stdout):
 - ``workspace``: feasibility over a horizontal × vertical × torsion grid, with a progress bar.
 - ``nori-sweep``: the geometry × amplitude sweep of the two-tendon eye's model (22).
 - ``bench``: ``real_time_factor`` of one eye at 1 kHz (wrapped cables) and ``batch_eye_steps_per_s``.
+- ``perturb --seed S [--geometry-mm 1 --zero-deg 1 --stiffness 0.2 --damping 0.3 --inertia 0.2
+  --camera-deg 0.5 --panel-mm 5 --panel-deg 1] --out robot.yaml``: a seeded perturbed robot, as a
+  calibration overlay (:mod:`eye_plant_sim.robot`); the defaults are ``config/tolerances.yaml``'s.
 """
 
 from __future__ import annotations
@@ -25,9 +28,11 @@ import math
 import os
 import sys
 import time
+from dataclasses import asdict
 
 import numpy as np
 
+from eye_description.calibration import apply_calibration, write_calibration
 from eye_description.description import load_description
 
 from . import so3
@@ -35,6 +40,7 @@ from .cables import PATH_MODELS
 from .dynamics import EyeModel, SingleEyeStepper, step
 from .experiments import step_response
 from .nori import LENGTH_CONSTRAINTS, MODELS, TwoTendonEye, cyclotorsion, sweep
+from .robot import Perturbation, perturbed_robot
 from .statics import orientation_from_angles, reachable_range, solve_equilibrium, workspace_map
 
 #: Paper 003 §VII: the ranges reached on the robot from straight ahead.
@@ -149,6 +155,45 @@ def _print_human(result: dict) -> None:
         print(f"{key}: {value}")
 
 
+# -- perturbed robots (issue 11) -------------------------------------------------------------------
+#: ``perturb`` flags: (flag, Perturbation field, factor from the flag's unit to SI).
+PERTURB_FLAGS = (("geometry-mm", "geometry_m", 1e-3), ("zero-deg", "spindle_zero_offset_rad", math.pi / 180),
+                 ("stiffness", "stiffness", 1.0), ("damping", "damping", 1.0), ("inertia", "inertia", 1.0),
+                 ("camera-deg", "camera_rotation_rad", math.pi / 180), ("panel-mm", "panel_position_m", 1e-3),
+                 ("panel-deg", "panel_rotation_rad", math.pi / 180))
+
+
+def cmd_perturb(args) -> dict:
+    sizes = Perturbation(**{field: getattr(args, flag.replace("-", "_")) * factor
+                            for flag, field, factor in PERTURB_FLAGS})
+    description = load_description(with_camera=True)
+    robot, draws = perturbed_robot(args.seed, sizes, description)
+    flags = " ".join(f"--{flag} {getattr(args, flag.replace('-', '_')):g}" for flag, _, _ in PERTURB_FLAGS)
+    write_calibration(robot, args.out, f"A seeded perturbed robot: eye-sim perturb --seed {args.seed} {flags}\n"
+                      "The true values of a simulated robot (uncertainty 0); load it as the plant's robot.")
+    primary = solve_equilibrium(EyeModel.from_description(apply_calibration(description, robot)), np.eye(3))
+    values = robot.values
+    return {"out": str(args.out), "seed": args.seed, "draws": draws, "magnitudes": asdict(sizes),
+            "primary_tensions_n": primary.tensions_n.tolist(), "primary_min_tension_n": primary.min_tension_n,
+            "max_insertion_move_mm": float(1e3 * np.max(np.linalg.norm(values["muscles.insertion_correction"], axis=1))),
+            "max_head_point_move_mm": float(1e3 * np.max(np.linalg.norm(values["muscles.head_point_correction"],
+                                                                        axis=1))),
+            "spindle_zero_offset_deg": np.degrees(values["muscles.spindle_zero_offset"]).tolist(),
+            "stiffness_n_per_m": values["muscles.stiffness"].tolist(),
+            "damping_scale": float(values["eyeball.damping_scale"]),
+            "inertia_scale": float(values["eyeball.inertia_scale"])}
+
+
+def add_perturb_command(add) -> None:
+    perturb = add("perturb", cmd_perturb, "write a seeded perturbed robot (a calibration overlay)")
+    perturb.add_argument("--seed", type=int, required=True)
+    perturb.add_argument("--out", required=True, help="the robot's overlay file to write (YAML)")
+    defaults = Perturbation.from_tolerances()
+    for flag, field, factor in PERTURB_FLAGS:
+        perturb.add_argument(f"--{flag}", type=float, default=getattr(defaults, field) / factor,
+                             help=f"standard deviation (default {getattr(defaults, field) / factor:g})")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="eye-sim", description=__doc__.split("\n\n")[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -191,6 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--batch-size", type=int, default=2000)
     bench.add_argument("--batch-steps", type=int, default=200)
     bench.add_argument("--repeats", type=int, default=3, help="report the best of this many runs")
+    add_perturb_command(add)
     for command in (equilibrium, step_command, range_command, workspace):
         command.add_argument("--path", choices=PATH_MODELS, default="wrapped", help="cable path model")
     return parser

@@ -69,3 +69,16 @@ def test_workspace_and_nori_sweep(capsys):
     sweep = run_json(capsys, "nori-sweep", "--cycles", "4")
     assert len(sweep["levels_off_fraction_per_amplitude"]) == 4
     assert all(0.0 <= f <= 1.0 for f in sweep["levels_off_fraction_per_amplitude"])
+
+
+def test_perturb_writes_a_robot_that_holds_primary_position(capsys, tmp_path):
+    from eye_description.calibration import read_calibration
+
+    out = tmp_path / "robot.yaml"
+    result = run_json(capsys, "perturb", "--seed", "3", "--zero-deg", "2", "--out", str(out))
+    assert result["magnitudes"]["spindle_zero_offset_rad"] == pytest.approx(0.0349066, rel=1e-5)
+    assert result["magnitudes"]["geometry_m"] == pytest.approx(1e-3)       # the default, 1 mm
+    assert result["primary_min_tension_n"] >= 0.5 and result["draws"] >= 1
+    robot = read_calibration(out)
+    assert robot.value("muscles.spindle_zero_offset").tolist() == pytest.approx(
+        [x * 3.141592653589793 / 180 for x in result["spindle_zero_offset_deg"]])
