@@ -76,12 +76,24 @@ def execute(planner: SaccadePlanner, plant: NonlinearPlant, plan: SaccadePlan, s
 
     Returns the :class:`SaccadeRun` for the statistics and the raw :class:`ExecutedRun`.
     """
-    run = plant.run(plan.start, start_command, plan.command_at, plan.duration_s + SETTLE_S)
+    return execute_batch(planner, plant, [plan], [start_command])[0]
+
+
+def execute_batch(planner: SaccadePlanner, plant: NonlinearPlant, plans: list[SaccadePlan], start_commands):
+    """:func:`execute` for many plans at once (:meth:`NonlinearPlant.run_batch`): ``(SaccadeRun, ExecutedRun)`` each."""
+    if not plans:
+        return []
+    raws = plant.run_batch([plan.start for plan in plans], start_commands, [plan.command_at for plan in plans],
+                           [plan.duration_s + SETTLE_S for plan in plans])
+    return [(saccade_run(planner, plan, raw), raw) for plan, raw in zip(plans, raws)]
+
+
+def saccade_run(planner: SaccadePlanner, plan: SaccadePlan, run: ExecutedRun) -> SaccadeRun:
+    """The statistics' view of one executed plan."""
     spindle_speed = np.abs(np.diff(run.motor_rad, axis=0)) / np.diff(run.times_s)[:, None]
-    saccade_run = SaccadeRun(run.times_s, run.orientations, run.tensions_n, plan.target, plan.plan_time_s,
-                             plan.duration_s, float(np.min(planner.limits.tension_min_n)),
-                             float(np.max(spindle_speed)), speed_limited_fraction(planner, plan))
-    return saccade_run, run
+    return SaccadeRun(run.times_s, run.orientations, run.tensions_n, plan.target, plan.plan_time_s,
+                      plan.duration_s, float(np.min(planner.limits.tension_min_n)),
+                      float(np.max(spindle_speed)), speed_limited_fraction(planner, plan))
 
 
 def speed_limited_fraction(planner: SaccadePlanner, plan: SaccadePlan) -> float:
@@ -163,29 +175,30 @@ def _progress(iterable, total, desc):
 def batch(args) -> dict:
     planner = _planner(args)
     plant = NonlinearPlant(planner.plant.description)
-    runs, refusals = [], {}
+    refusals = {}
     pairs = random_saccades(planner, args.n, args.min_amp, args.max_amp, args.seed)
-    records = []
-    for start, start_eq, direction in _progress(pairs, len(pairs), "saccades"):
+    records, accepted = [], []
+    for start, start_eq, direction in _progress(pairs, len(pairs), "plans"):
         plan = planner.plan_gaze(direction, start, start_eq)
         record = {"start_gaze_deg": np.rad2deg(as_gaze_angles(start)[:2]).tolist(),
                   "target_direction": direction.tolist(), "accepted": plan.accepted, "reason": plan.reason}
+        records.append(record)
         if not plan.accepted:
             refusals[plan.reason] = refusals.get(plan.reason, 0) + 1
-            records.append(record)
             continue
-        run = execute(planner, plant, plan, start_eq.command)[0]
-        runs.append(run)
-        saccade = run.main_saccade()
+        accepted.append((record, plan, start_eq.command))
+    runs = [run for run, _ in execute_batch(planner, plant, [plan for _, plan, _ in accepted],
+                                            [command for _, _, command in accepted])]
+    for (record, plan, _), run in zip(accepted, runs):
         record.update({"target_quaternion_xyzw": plan.target.as_quat().tolist(),
                        "target_torsion_deg": float(np.rad2deg(torsion_from_listing(plan.target))),
                        "planned_duration_ms": 1e3 * plan.duration_s, "plan_time_ms": 1e3 * plan.plan_time_s,
                        "final_error_deg": float(np.rad2deg(run.final_error_rad)),
                        "min_tension_n": float(np.min(run.tensions_n)), "slack_samples": run.slack_samples,
                        "costs": plan.costs})
+        saccade = run.main_saccade()
         if saccade is not None:
             record.update(saccade.as_dict())
-        records.append(record)
     if args.runs:
         with open(args.runs, "w") as out:
             out.writelines(json.dumps(record) + "\n" for record in records)

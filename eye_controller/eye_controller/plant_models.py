@@ -34,6 +34,11 @@ from eye_plant_sim.statics import Equilibrium as StaticEquilibrium
 from eye_plant_sim.statics import solve_equilibrium
 
 
+#: Equilibria kept by :meth:`PlantModels.equilibrium` (the same orientation is asked for more than once:
+#: when a batch draws a target and when it plans to it, at a path's ends), oldest dropped first.
+EQUILIBRIUM_CACHE_SIZE = 4096
+
+
 @dataclass(frozen=True)
 class Equilibrium:
     """An exact equilibrium (or why there is none), with the servo goal positions that hold it."""
@@ -74,6 +79,7 @@ class PlantModels:
         self.description = description
         self.model = EyeModel.from_description(description, path=path)
         self.equilibrium_margin_n = float(equilibrium_margin_n)
+        self._equilibria: dict[tuple[bytes, bool], Equilibrium] = {}
         self._statics_model = EyeModel.from_description(
             description, path=path, min_tension_n=self.model.min_tension_n + self.equilibrium_margin_n)
         motor = description.motor
@@ -121,6 +127,14 @@ class PlantModels:
         :func:`eye_plant_sim.statics.solve_equilibrium` (the tensions are then those closest to
         pretension): for points the eye only passes through, which need no stable rest.
         """
+        key = (rotation.as_quat().tobytes(), check_stability)
+        if key not in self._equilibria:
+            if len(self._equilibria) >= EQUILIBRIUM_CACHE_SIZE:
+                self._equilibria.pop(next(iter(self._equilibria)))
+            self._equilibria[key] = self._solve_equilibrium(rotation, check_stability)
+        return self._equilibria[key]
+
+    def _solve_equilibrium(self, rotation: Rotation, check_stability: bool) -> Equilibrium:
         static = solve_equilibrium(self._statics_model, rotation, check_stability=check_stability)
         if not static.feasible:
             nan = np.full(self.n_motors, np.nan)

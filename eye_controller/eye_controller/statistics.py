@@ -25,6 +25,7 @@ The keys of :func:`batch_statistics` are those of ``eye-plan batch --json``:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -65,6 +66,10 @@ class SaccadeRun:
 
     def main_saccade(self) -> Saccade | None:
         """The largest saccade detected in the run (oculometrics' velocity criterion)."""
+        return self._main_saccade
+
+    @cached_property
+    def _main_saccade(self) -> Saccade | None:
         saccades = detect_saccades(self.times_s, self.orientations)
         return max(saccades, key=lambda s: s.amplitude_rad) if saccades else None
 
