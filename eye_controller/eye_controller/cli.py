@@ -40,7 +40,8 @@ from eye_controller.plant_models import PlantModels
 from eye_controller.qp import SOLVERS
 from eye_controller.statistics import SaccadeRun, batch_statistics
 from eye_controller.targets import TorsionRule, direction_from_angles
-from eye_description.description import load_description
+from eye_description.fields import DescriptionError
+from eye_plant_sim.robot import load_robot_description
 from eye_description.frames import MUSCLES, as_gaze_angles, gaze_direction, torsion_from_listing
 
 #: Time the plant runs after the plan's last command before the final orientation is read, s.
@@ -61,7 +62,26 @@ def _planner(args) -> SaccadePlanner:
     weights = CostWeights(**{name: getattr(args, name) for name in CostWeights.__dataclass_fields__
                              if getattr(args, name, None) is not None})
     config = PlannerConfig(weights=weights, torsion=TorsionRule(mode=args.torsion), solver=args.solver)
-    return SaccadePlanner(PlantModels(load_description()), config)
+    return SaccadePlanner(PlantModels(model_description(args)), config)
+
+
+# -- the robot and the model (issue 11) ----------------------------------------------------------------
+def model_description(args):
+    """What the planner believes: the nominal description, or with the ``--model`` calibration applied."""
+    return load_robot_description(getattr(args, "model", None))
+
+
+def robot_plant(args, planner: SaccadePlanner) -> NonlinearPlant:
+    """The plant the plans run on: the ``--robot`` overlay's robot, or the planner's own model."""
+    robot = getattr(args, "robot", None)
+    return NonlinearPlant(planner.plant.description if robot is None else load_robot_description(robot))
+
+
+def add_robot_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--robot", metavar="YAML", help="run on this robot: a calibration overlay of the true plant "
+                        "(e.g. from eye-sim perturb); default: the planner's own model")
+    parser.add_argument("--model", metavar="YAML", help="plan with this calibration overlay (e.g. from "
+                        "eye-calibrate); default: the nominal description")
 
 
 def listing_deviation_rad(rule: TorsionRule, orientations: Rotation) -> np.ndarray:
@@ -174,7 +194,7 @@ def _progress(iterable, total, desc):
 
 def batch(args) -> dict:
     planner = _planner(args)
-    plant = NonlinearPlant(planner.plant.description)
+    plant = robot_plant(args, planner)
     refusals = {}
     pairs = random_saccades(planner, args.n, args.min_amp, args.max_amp, args.seed)
     records, accepted = [], []
@@ -205,7 +225,7 @@ def batch(args) -> dict:
     stats = batch_statistics(runs)
     stats.update({"n": args.n, "executed": len(runs), "refusals": refusals, "seed": args.seed,
                   "torsion": args.torsion, "min_amp_deg": args.min_amp, "max_amp_deg": args.max_amp,
-                  "solver": planner.config.solver})
+                  "solver": planner.config.solver, "robot": args.robot, "model": args.model})
     return stats
 
 
@@ -333,6 +353,7 @@ def _parser() -> argparse.ArgumentParser:
     batch_parser.add_argument("--seed", type=int, default=0)
     batch_parser.add_argument("--runs", metavar="PATH", help="also write one JSON line per saccade (inputs, costs, "
                               "measured figures) to this file")
+    add_robot_arguments(batch_parser)
     series_parser = commands.add_parser("series", parents=[common],
                                         help="the thesis's skewness series: saccades of growing amplitude from "
                                              "straight ahead")
@@ -354,7 +375,10 @@ def main(argv=None) -> int:
     if args.command == "batch":
         if args.n < 3 or not 0 < args.min_amp < args.max_amp:
             parser.error("batch needs --n >= 3 and 0 < --min-amp < --max-amp")
-        result = batch(args)
+        try:
+            result = batch(args)
+        except DescriptionError as error:
+            parser.error(f"{error}")
     elif args.command == "series":
         if not all(0.0 < a <= 90.0 for a in args.amplitudes):
             parser.error("series needs amplitudes in (0, 90] deg")

@@ -72,3 +72,37 @@ def test_series_json_reports_both_phases_and_refuses_with_a_reason():
     assert larger["deceleration_ms"] > small["deceleration_ms"]
     # Adduction past about 27 deg is outside this eye's workspace (the wrapped LR slips over the globe).
     assert beyond["accepted"] is False and beyond["reason"] == "outside_workspace" and beyond["detail"]
+
+
+@pytest.fixture(scope="module")
+def perturbed_robot_file(tmp_path_factory):
+    from eye_description.calibration import write_calibration
+    from eye_plant_sim.robot import perturbed_robot
+
+    path = tmp_path_factory.mktemp("robot") / "robot.yaml"
+    write_calibration(perturbed_robot(11)[0], path)
+    return path
+
+
+@pytest.mark.slow
+def test_mismatched_batch_runs_nominal_plans_on_another_robot_with_the_same_keys(perturbed_robot_file):
+    result = run_json("batch", "--n", "4", "--min-amp", "5", "--max-amp", "20", "--seed", "4",
+                      "--robot", str(perturbed_robot_file))
+    assert result["robot"] == str(perturbed_robot_file) and result["model"] is None
+    assert {"final_error_deg", "slack_events", "listing_plane_sd_deg", "main_sequence", "skewness_by_amplitude",
+            "plan_time_ms", "executed", "refusals"} <= set(result)
+    # Geometry off by about a millimetre moves the equilibria by degrees (issue 11): the nominal plans miss.
+    assert result["final_error_deg"]["median"] > 0.2
+
+
+def test_a_bad_robot_file_is_refused_with_the_field_named(perturbed_robot_file, tmp_path):
+    import yaml
+
+    data = yaml.safe_load(perturbed_robot_file.read_text())
+    data["muscles"]["IR"]["stiffness"]["value"] = -10.0
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(data))
+    completed = subprocess.run([EYE_PLAN, "batch", "--n", "3", "--robot", str(bad), "--json"], capture_output=True,
+                               text=True, timeout=600)
+    assert completed.returncode == 2
+    assert "muscles.IR.stiffness.value" in completed.stderr and completed.stdout == ""
