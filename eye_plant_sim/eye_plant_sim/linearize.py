@@ -38,7 +38,8 @@ from .statics import Equilibrium
 
 
 def torque_jacobians(model: EyeModel, rotation: np.ndarray, tensions: np.ndarray):
-    """Exact ``∂τ/∂η`` (3, 3), ``∂τ/∂u`` (3, 6) and the tension Jacobians ``(∂t/∂η (6, 3), ∂t/∂u (6, 6))``.
+    """Exact ``∂τ/∂η`` (..., 3, 3), ``∂τ/∂u`` (..., 3, 6) and the tension Jacobians ``(∂t/∂η (..., 6, 3),
+    ∂t/∂u (..., 6, 6))``, for one orientation (3, 3) or a batch (..., 3, 3) with tensions (..., 6).
 
     Cables with positive tension are taut; slack cables contribute nothing.
     """
@@ -47,13 +48,14 @@ def torque_jacobians(model: EyeModel, rotation: np.ndarray, tensions: np.ndarray
     _, gradient = model.path_lengths(rotation)
     hessian = length_hessians(model.head_points_in_eye(rotation), model.insertion_eye_m, model.radius_m, model.path)
     k = model.stiffness_n_per_m * (tensions > 0.0)
-    d_tau_d_eta = -(np.einsum("m,mi,mj->ij", k, gradient, gradient)
-                    + np.einsum("m,mij->ij", tensions, hessian + 0.5 * so3.hat(gradient)))
+    d_tau_d_eta = -(np.einsum("...m,...mi,...mj->...ij", k, gradient, gradient)
+                    + np.einsum("...m,...mij->...ij", tensions, hessian + 0.5 * so3.hat(gradient)))
     if model.orbital_stiffness_n_m_per_rad:
         d_tau_d_eta = d_tau_d_eta - model.orbital_stiffness_n_m_per_rad * so3.right_jacobian_inverse(so3.log(rotation))
-    d_tau_d_u = -(k * model.spindle_radius_m)[None, :] * gradient.T
-    d_t_d_eta = k[:, None] * gradient
-    d_t_d_u = np.diag(k * model.spindle_radius_m)
+    spring = k * model.spindle_radius_m
+    d_tau_d_u = -spring[..., None, :] * np.swapaxes(gradient, -1, -2)
+    d_t_d_eta = k[..., :, None] * gradient
+    d_t_d_u = spring[..., :, None] * np.eye(tensions.shape[-1])
     return d_tau_d_eta, d_tau_d_u, (d_t_d_eta, d_t_d_u)
 
 

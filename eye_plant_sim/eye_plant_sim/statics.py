@@ -237,6 +237,58 @@ def _softest_stiffness_nearby(model: EyeModel, rotation: np.ndarray, motors: np.
     return float(np.linalg.eigvalsh(stiffness).min())
 
 
+def rest_orientation(model: EyeModel, motor_rad, initial_rotation, *, iterations: int = 50,
+                     tolerance_rad: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
+    """Forward statics: where the eye comes to rest with the spindles held at ``motor_rad``.
+
+    The rest is a minimum of the elastic energy :meth:`EyeModel.potential_energy` (paper 001 eq. 8
+    with ω = 0: the cable torque is its negative gradient). From ``initial_rotation`` each step is
+    Newton's, ``R ← R exp(α δ^)`` with ``K δ = τ`` and ``K`` the symmetric part of ``−∂τ/∂η``
+    (:func:`eye_plant_sim.linearize.torque_jacobians`), or the torque itself where ``K`` is not
+    positive definite, at most 0.1 rad; ``α`` is halved until the energy falls, so the iteration
+    cannot settle on a saddle. Batched over leading axes (``motor_rad`` (..., 6), rotations (..., 3, 3)). Returns the
+    rotations and a mask of those converged (step below ``tolerance_rad``) with every cable taut
+    and ``K`` positive definite.
+    """
+    from .linearize import torque_jacobians
+
+    rotation = np.array(initial_rotation, dtype=float)
+    motors = np.asarray(motor_rad, dtype=float)
+    batch_shape = rotation.shape[:-2]
+    no_motion = np.zeros(batch_shape + (3,))
+    converged = np.zeros(batch_shape, dtype=bool)
+    for _ in range(iterations):
+        torque, tension = model.cable_torque(rotation, motors)
+        torque = torque + model.passive_torque(rotation, no_motion)
+        jacobian = -torque_jacobians(model, rotation, tension)[0]
+        stiffness = 0.5 * (jacobian + np.swapaxes(jacobian, -1, -2))
+        positive = np.linalg.eigvalsh(stiffness)[..., 0] > 0.0
+        safe = np.where(positive[..., None, None], stiffness, np.eye(3))
+        newton = np.linalg.solve(safe, torque[..., None])[..., 0]
+        scale = 1.0 / np.maximum(np.abs(stiffness).max(axis=(-1, -2)), 1e-12)
+        delta = np.where(positive[..., None], newton, scale[..., None] * torque)
+        # At most 0.1 rad a step: from far away the iteration must not leap out of the basin (with
+        # every cable slack the energy is lowest of all).
+        norm = np.linalg.norm(delta, axis=-1, keepdims=True)
+        delta = delta * np.minimum(1.0, 0.1 / np.maximum(norm, 1e-300))
+        energy = model.potential_energy(rotation, motors)
+        alpha = np.ones(batch_shape)
+        for _ in range(30):
+            trial = rotation @ so3.exp(alpha[..., None] * delta)
+            worse = model.potential_energy(trial, motors) > energy + 1e-15 * np.abs(energy)
+            if not np.any(worse):
+                break
+            alpha = np.where(worse, 0.5 * alpha, alpha)
+        rotation = rotation @ so3.exp(alpha[..., None] * delta)
+        converged = np.linalg.norm(alpha[..., None] * delta, axis=-1) < tolerance_rad
+        if np.all(converged):
+            break
+    _, tension = model.cable_torque(rotation, motors)
+    stiffness = -torque_jacobians(model, rotation, tension)[0]
+    positive = np.linalg.eigvalsh(0.5 * (stiffness + np.swapaxes(stiffness, -1, -2)))[..., 0] > 0.0
+    return rotation, converged & np.all(tension > 0.0, axis=-1) & positive
+
+
 @dataclass(frozen=True)
 class WorkspaceMap:
     """Feasibility over a horizontal × vertical × torsion grid (rad), with min tension (NaN where infeasible)."""

@@ -153,3 +153,35 @@ def test_a_positive_stiffness_with_a_tiny_basin_is_reported_unstable(model):
     for _ in range(3000):
         rotation, omega, _ = stepper.step(rotation, omega, result.motor_positions_rad, 1e-3)
     assert math.degrees(np.linalg.norm(so3.log(result.rotation.T @ rotation))) > 1.0
+
+
+def test_forward_statics_finds_where_the_held_motors_put_the_eye(any_model):
+    """rest_orientation inverts solve_equilibrium: the equilibria's motor angles bring the eye back to them."""
+    from eye_plant_sim.statics import rest_orientation
+
+    targets = [orientation_from_angles(*np.radians(angles)) for angles in ((12, 6, 0), (-20, 10, 4), (5, -15, -3))]
+    equilibria = [solve_equilibrium(any_model, target) for target in targets]
+    assert all(e.feasible for e in equilibria)
+    motors = np.array([e.motor_positions_rad for e in equilibria])
+    rotations, converged = rest_orientation(any_model, motors, np.broadcast_to(np.eye(3), (3, 3, 3)))
+    assert np.all(converged)
+    for rotation, target in zip(rotations, targets):
+        assert np.degrees(so3.orthonormality_error(rotation)) < 1e-9
+        assert np.degrees(np.linalg.norm(so3.log(target.as_matrix().T @ rotation))) < 1e-9
+    # Slack everywhere (every spindle unwound by a radian): no rest with taut cables.
+    _, slack = rest_orientation(any_model, motors - 1.0, rotations)
+    assert not np.any(slack)
+
+
+def test_batched_torque_jacobians_equal_one_by_one(model):
+    from eye_plant_sim.linearize import torque_jacobians
+
+    rotations = np.stack([orientation_from_angles(*np.radians(a)).as_matrix() for a in ((10, 0, 0), (0, -20, 5))])
+    tensions = np.array([[3.0, 2.0, 4.0, 3.5, 2.5, 3.0], [1.0, 5.0, 2.0, 0.0, 3.0, 2.0]])
+    batched = torque_jacobians(model, rotations, tensions)
+    for index in range(2):
+        single = torque_jacobians(model, rotations[index], tensions[index])
+        np.testing.assert_allclose(batched[0][index], single[0], atol=1e-15)
+        np.testing.assert_allclose(batched[1][index], single[1], atol=1e-15)
+        for batch_part, single_part in zip(batched[2], single[2]):
+            np.testing.assert_allclose(batch_part[index], single_part, atol=1e-15)
