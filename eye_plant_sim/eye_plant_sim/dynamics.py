@@ -173,7 +173,7 @@ class EyeModel:
     def potential_energy(self, rotation: np.ndarray, motor_rad: np.ndarray) -> np.ndarray:
         """Elastic energy of the taut cables plus the passive orbital stiffness (J)."""
         _, stretch, _, _ = self.cable_state(rotation, motor_rad)
-        energy = 0.5 * self.stiffness_n_per_m * np.sum(np.maximum(stretch, 0.0) ** 2, axis=-1)
+        energy = 0.5 * np.sum(self.stiffness_n_per_m * np.maximum(stretch, 0.0) ** 2, axis=-1)
         if self.orbital_stiffness_n_m_per_rad:
             phi = so3.log(rotation)
             energy = energy + 0.5 * self.orbital_stiffness_n_m_per_rad * np.einsum("...i,...i->...", phi, phi)

@@ -85,3 +85,15 @@ def test_perturbed_robots_are_seeded_plausible_and_hold_primary_with_every_cable
     np.testing.assert_array_equal(read.value("muscles.insertion_correction"), robot.value("muscles.insertion_correction"))
     assert all(np.all(u == 0.0) for u in read.uncertainties.values())
     assert len(MUSCLES) == read.value("muscles.stiffness").size
+
+
+def test_elastic_energy_with_per_cable_stiffness(description):
+    """½ Σ k_m s_m² for every eye of a batch (per-cable stiffness of a calibrated description)."""
+    k = np.array([400.0, 500.0, 600.0, 450.0, 550.0, 520.0])
+    model = EyeModel.from_description(apply_calibration(description, nominal_calibration(description).replaced(
+        {"muscles.stiffness": k})))
+    rotations = np.stack([np.eye(3)] * 2)
+    motors = np.array([np.radians([2.0, 1.0, 0.0, 3.0, 1.0, 2.0]), np.zeros(6)])
+    _, stretch, _, _ = model.cable_state(rotations, motors)
+    np.testing.assert_allclose(model.potential_energy(rotations, motors),
+                               0.5 * np.sum(k * np.maximum(stretch, 0.0) ** 2, axis=1), rtol=1e-12)
