@@ -38,6 +38,14 @@ Meaning of the cable quantities (paper 003 eqs 4–5, ``t = k·max(0, l + r_s·u
 - the **insertion correction** moves the insertion to ``r (p + δ)/|p + δ|``: the glued point stays
   on the globe, so only the tangential part of δ acts (files written here hold that part).
 
+**Frames are defined by the parts.** Turning every head point together about the eye's centre is
+turning the head frame itself, and turning every insertion together is turning the eye frame: no
+measurement of the robot can tell them from a rotation of the frames (the panel and the camera
+mount turn with them). So, by convention, the head frame is the one in which the head-point
+corrections have no common rotation, and the eye frame the one in which the insertion corrections
+have none (:func:`common_rotation`, :func:`without_common_rotation`): the robot's mechanical head
+and globe define its frames, and a calibration's frames are the same.
+
 Validation (:func:`load_calibration`, :func:`check_against_description`) raises
 :class:`~eye_description.fields.DescriptionError` naming the field: a missing unit or
 uncertainty, a negative stiffness, a head point moved into the globe, a pretension outside the
@@ -316,6 +324,24 @@ def calibrated_geometry(calibration: Calibration, description) -> tuple[np.ndarr
     return insertions, head_points
 
 
+def common_rotation(points: np.ndarray, corrections: np.ndarray) -> np.ndarray:
+    """The small rotation ``ω`` (rad) that best explains moves of ``points`` (N, 3) by ``corrections`` (N, 3) as
+    ``ω × point`` about the origin (least squares)."""
+    points = np.asarray(points, dtype=float)
+    # ω × p = −[p]× ω: stack −[p]× and solve for ω.
+    skew = np.zeros((len(points), 3, 3))
+    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -points[:, 2], points[:, 1], -points[:, 0]
+    skew = skew - np.swapaxes(skew, 1, 2)
+    design = -skew.reshape(-1, 3)
+    return np.linalg.lstsq(design, np.asarray(corrections, dtype=float).reshape(-1), rcond=None)[0]
+
+
+def without_common_rotation(points: np.ndarray, corrections: np.ndarray) -> np.ndarray:
+    """``corrections`` less their :func:`common_rotation` (module doc: the frames are defined by the parts)."""
+    omega = common_rotation(points, corrections)
+    return np.asarray(corrections, dtype=float) - np.cross(omega, np.asarray(points, dtype=float))
+
+
 def calibrated_camera_and_panel(calibration: Calibration, camera, panel):
     """The camera with its mount rotation and the panel with its pose corrected (new frozen specs)."""
     mount = Rotation.from_rotvec(np.array(calibration.value("camera.mount_rotation"))).as_matrix()
@@ -330,7 +356,8 @@ def apply_calibration(description, calibration: Calibration):
     """The calibrated description: geometry, per-cable stiffness, pretension and zero offsets, scaled
     damping and inertia, corrected camera and panel, the current-to-tension constants (module doc).
 
-    The result's ``calibration`` is the overlay (its uncertainties included).
+    The result's ``calibration`` is the overlay (its uncertainties included) and its ``nominal`` the
+    description it was applied to.
     """
     check_against_description(calibration, description)
     insertions, head_points = calibrated_geometry(calibration, description)
@@ -347,7 +374,8 @@ def apply_calibration(description, calibration: Calibration):
     return replace(description, eyeball=new_eyeball,
                    muscles=replace(description.muscles, insertion_eye_m=_frozen(insertions),
                                    head_point_m=_frozen(head_points)),
-                   cables=cables, camera=camera, panel=panel, calibration=calibration)
+                   cables=cables, camera=camera, panel=panel, calibration=calibration,
+                   nominal=description if description.nominal is None else description.nominal)
 
 
 def calibration_document(calibration: Calibration, header: str = "") -> str:
@@ -373,6 +401,25 @@ def calibration_document(calibration: Calibration, header: str = "") -> str:
 def write_calibration(calibration: Calibration, path: str | Path, header: str = "") -> None:
     """Write an overlay file that :func:`read_calibration` reads back to the same values."""
     Path(path).write_text(calibration_document(calibration, header), encoding="utf-8")
+
+
+def one_sigma_perturbations(calibration: Calibration):
+    """``(leaf label, overlay)`` for every uncertain scalar of ``calibration``, moved by one standard deviation.
+
+    The first-order spread of anything computed from a description is the root sum of squares of its
+    change over these (used for safety margins where the model is uncertain).
+    """
+    for parameter in PARAMETERS:
+        values, sigmas = calibration.value(parameter.name), calibration.uncertainties[parameter.name]
+        for index in np.ndindex(sigmas.shape):
+            if not sigmas[index] > 0:
+                continue
+            moved = np.array(values, dtype=float)
+            moved[index] += sigmas[index]
+            label = f"muscles.{MUSCLES[index[0]]}.{parameter.key}" if parameter.per_muscle else parameter.name
+            component = index[1:] if parameter.per_muscle else index
+            yield label + ("[" + ",".join(map(str, component)) + "]" if component else ""), \
+                calibration.replaced({parameter.name: moved})
 
 
 def _plain(value):

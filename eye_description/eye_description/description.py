@@ -165,6 +165,8 @@ class EyeDescription:
     provenance: Mapping[str, Provenance] = field(default_factory=dict)
     #: The calibration overlay applied to the nominal files (``None``: the nominal robot).
     calibration: object = None
+    #: The nominal description the overlay was applied to (``None`` for the nominal one itself).
+    nominal: object = None
 
 
 def _config_path(name: str) -> Path:

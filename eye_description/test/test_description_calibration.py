@@ -133,3 +133,27 @@ def test_physically_impossible_overlays_are_refused_with_the_field_named(nominal
     with pytest.raises(DescriptionError) as error:
         load_calibration(path, description)
     assert error.value.field_path == field and words in str(error.value)
+
+
+def test_a_common_rotation_of_the_parts_is_found_and_removed(description):
+    from eye_description.calibration import common_rotation, without_common_rotation
+
+    points = description.muscles.head_point_m
+    turn = np.radians([0.3, -0.2, 0.5])
+    moves = np.cross(turn, points) + 1e-4 * np.random.default_rng(0).normal(size=points.shape)
+    np.testing.assert_allclose(common_rotation(points, moves), turn, atol=2e-3)
+    np.testing.assert_allclose(common_rotation(points, without_common_rotation(points, moves)), 0.0, atol=1e-15)
+
+
+def test_perturbations_move_one_uncertain_scalar_by_one_sigma(description):
+    from eye_description.calibration import one_sigma_perturbations
+
+    prior = nominal_calibration(description)
+    perturbations = list(one_sigma_perturbations(prior))
+    # 6 zero offsets, 6 stiffnesses, 18 + 18 insertion and head-point coordinates, 6 current constants,
+    # 2 eyeball scales, 3 + 3 + 3 camera and panel components; the pretension is exact (σ = 0).
+    assert len(perturbations) == 65
+    label, moved = perturbations[7]
+    assert label == "muscles.LR.stiffness"
+    changed = moved.value("muscles.stiffness") - prior.value("muscles.stiffness")
+    np.testing.assert_allclose(changed, [0.0, 100.0, 0.0, 0.0, 0.0, 0.0])

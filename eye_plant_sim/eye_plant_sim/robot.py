@@ -10,7 +10,9 @@ with the nominal description or a believed calibration.
 - :func:`perturbed_robot` draws a random but plausible robot from a seed (``eye-sim perturb``):
   every quantity is the nominal one plus a normal draw of the given standard deviation
   (relative ones as factors ``1 + σ·z``), each draw ``z`` clipped to ±2 so that no factor can
-  reach zero; insertions move along the globe. A draw whose statics cannot hold the primary
+  reach zero; insertions move along the globe. The head points' and the insertions' moves lose
+  their common rotation (:func:`eye_description.calibration.without_common_rotation`: the robot's
+  parts define its frames), which takes 3 of their 18 and 12 degrees of freedom. A draw whose statics cannot hold the primary
   position with every cable taut is replaced by the next draw of the same seeded stream (the
   number of draws is returned).
 """
@@ -23,7 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from eye_description.calibration import (Calibration, Tolerances, apply_calibration, calibrated_geometry,
-                                         load_calibration, load_tolerances, nominal_calibration, parameter_name)
+                                         load_calibration, load_tolerances, nominal_calibration, parameter_name,
+                                         without_common_rotation)
 from eye_description.description import EyeDescription, load_description
 from eye_description.fields import DescriptionError
 from eye_description.frames import MUSCLES
@@ -106,15 +109,20 @@ def _draw(description: EyeDescription, rng: np.random.Generator, sizes: Perturba
     def z(*shape):
         return np.clip(rng.standard_normal(shape), -DRAW_CLIP, DRAW_CLIP)
 
-    # Insertions move along the globe: the tangential part of a 3-D draw (what calibrated_geometry applies).
+    # Insertions move along the globe: the tangential part of a 3-D draw (what calibrated_geometry applies),
+    # less the common rotation of the moves (which would be a rotation of the eye frame).
     insertion_draw = sizes.geometry_m * z(n, 3)
-    moved = nominal.replaced({"muscles.insertion_correction": insertion_draw})
-    insertions, _ = calibrated_geometry(moved, description)
+    insertions, _ = calibrated_geometry(nominal.replaced({"muscles.insertion_correction": insertion_draw}),
+                                        description)
+    tangential = without_common_rotation(description.muscles.insertion_eye_m,
+                                         insertions - description.muscles.insertion_eye_m)
+    insertions, _ = calibrated_geometry(nominal.replaced({"muscles.insertion_correction": tangential}), description)
     values = {
         "muscles.spindle_zero_offset": sizes.spindle_zero_offset_rad * z(n),
         "muscles.stiffness": nominal.value("muscles.stiffness") * (1.0 + sizes.stiffness * z(n)),
         "muscles.insertion_correction": insertions - description.muscles.insertion_eye_m,
-        "muscles.head_point_correction": sizes.geometry_m * z(n, 3),
+        "muscles.head_point_correction": without_common_rotation(description.muscles.head_point_m,
+                                                                 sizes.geometry_m * z(n, 3)),
         "eyeball.damping_scale": np.array(1.0 + sizes.damping * z()),
         "eyeball.inertia_scale": np.array(1.0 + sizes.inertia * z()),
         "camera.mount_rotation": sizes.camera_rotation_rad * z(3),
@@ -124,8 +132,9 @@ def _draw(description: EyeDescription, rng: np.random.Generator, sizes: Perturba
     draws = {
         "muscles.spindle_zero_offset": f"N(0, {sizes.spindle_zero_offset_rad:.6g} rad)",
         "muscles.stiffness": f"nominal x (1 + {sizes.stiffness:g} z)",
-        "muscles.insertion_correction": f"N(0, {sizes.geometry_m:g} m) per coordinate, moved along the globe",
-        "muscles.head_point_correction": f"N(0, {sizes.geometry_m:g} m) per coordinate",
+        "muscles.insertion_correction": f"N(0, {sizes.geometry_m:g} m) per coordinate, moved along the globe, "
+                                        "common rotation removed",
+        "muscles.head_point_correction": f"N(0, {sizes.geometry_m:g} m) per coordinate, common rotation removed",
         "eyeball.damping_scale": f"1 + {sizes.damping:g} z", "eyeball.inertia_scale": f"1 + {sizes.inertia:g} z",
         "camera.mount_rotation": f"N(0, {sizes.camera_rotation_rad:.6g} rad) per axis",
         "panel.position_correction": f"N(0, {sizes.panel_position_m:g} m) per axis",

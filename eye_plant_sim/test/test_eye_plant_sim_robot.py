@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from eye_description.calibration import apply_calibration, nominal_calibration, read_calibration, write_calibration
+from eye_description.calibration import (apply_calibration, common_rotation, nominal_calibration, read_calibration,
+                                         write_calibration)
 from eye_description.description import load_description
 from eye_description.fields import DescriptionError
 from eye_description.frames import MUSCLES
@@ -71,9 +72,15 @@ def test_perturbed_robots_are_seeded_plausible_and_hold_primary_with_every_cable
     assert np.all(np.abs(robot.value("muscles.head_point_correction")) <= limit * sizes.geometry_m)
     assert abs(float(robot.value("eyeball.damping_scale")) - 1.0) <= limit * sizes.damping
     assert np.linalg.norm(robot.value("panel.rotation_correction")) <= limit * sizes.panel_rotation_rad * math.sqrt(3)
-    # Insertions moved along the globe, not off it.
+    # Insertions moved along the globe, not off it; neither the head points nor the insertions turned together
+    # (that would be a turn of the head or eye frame, which the parts define).
     calibrated = apply_calibration(description, robot)
     np.testing.assert_allclose(np.linalg.norm(calibrated.muscles.insertion_eye_m, axis=1), 0.04, rtol=1e-12)
+    assert np.linalg.norm(common_rotation(description.muscles.head_point_m,
+                                          robot.value("muscles.head_point_correction"))) < 1e-12
+    assert np.linalg.norm(common_rotation(description.muscles.insertion_eye_m,
+                                          calibrated.muscles.insertion_eye_m - description.muscles.insertion_eye_m)) < 1e-5
+    # (to second order in the moves: the insertions are projected back onto the globe after the removal)
     # The statics hold primary position with every cable above the minimum tension.
     check_primary_equilibrium(calibrated)
     equilibrium = solve_equilibrium(EyeModel.from_description(calibrated), np.eye(3))
