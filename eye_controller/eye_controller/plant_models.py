@@ -16,6 +16,10 @@
   minimum is exact but fragile: the servo's dry friction or a transient overshoot slackens a
   cable there, and with a cable slack the nonlinear eye can settle elsewhere (seen at 11° off
   in the batch before this floor). Slack is still counted against the true minimum.
+- **Margins where the model is uncertain** (``uncertainty_z`` > 0): a resting equilibrium must also
+  keep its cables taut and the eye stiff for every robot within ``z`` standard deviations of the
+  model's stated uncertainty (:mod:`eye_controller.robustness`); others are refused as
+  ``outside_workspace`` with the reason.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from eye_controller.optimal_control import CommandLimits
+from eye_controller.robustness import UncertaintyScreen
 from eye_description.description import EyeDescription
 from eye_plant_sim.dynamics import EyeModel
 from eye_plant_sim.linearize import linearize
@@ -73,10 +78,16 @@ class OperatingPoint:
 class PlantModels:
     """Equilibria and linear models of one eye description (module doc)."""
 
-    def __init__(self, description: EyeDescription, path: str = "wrapped", equilibrium_margin_n: float = 0.5):
+    def __init__(self, description: EyeDescription, path: str = "wrapped", equilibrium_margin_n: float = 0.5,
+                 uncertainty_z: float = 0.0):
         if not 0.0 <= equilibrium_margin_n < np.min(description.cables.pretension_n):
             raise ValueError(f"equilibrium_margin_n must be in [0, pretension), got {equilibrium_margin_n}")
+        if not 0.0 <= uncertainty_z <= 5.0:
+            raise ValueError(f"uncertainty_z must be in [0, 5], got {uncertainty_z}")
         self.description = description
+        #: Standard deviations of the model's uncertainty a resting equilibrium must withstand (0: off).
+        self.uncertainty_z = float(uncertainty_z)
+        self.screen = UncertaintyScreen(description, path) if uncertainty_z > 0 else None
         self.model = EyeModel.from_description(description, path=path)
         self.equilibrium_margin_n = float(equilibrium_margin_n)
         self._equilibria: dict[tuple[bytes, bool], Equilibrium] = {}
@@ -144,6 +155,12 @@ class PlantModels:
             nan = np.full(self.n_motors, np.nan)
             return Equilibrium(False, "motor limits: the goal position that holds a loaded spindle here is beyond "
                                "the position limits", rotation, nan, nan, nan, static)
+        if self.screen is not None and check_stability:
+            spread = self.screen.spread(static.rotation, static.motor_positions_rad, static.tensions_n)
+            safe, reason = spread.passes(self.model.min_tension_n, self.uncertainty_z)
+            if not safe:
+                nan = np.full(self.n_motors, np.nan)
+                return Equilibrium(False, reason, rotation, nan, nan, nan, static)
         return Equilibrium(True, "", rotation, static.motor_positions_rad, command, static.tensions_n, static)
 
     def operating_point(self, equilibrium: Equilibrium) -> OperatingPoint:

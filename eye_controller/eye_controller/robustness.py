@@ -1,0 +1,91 @@
+"""Safety where the model is uncertain: equilibria that hold for every robot the model's uncertainty allows (no rclpy).
+
+A model (the nominal description, or a calibration) states how far the real robot may differ
+from it: the assembly tolerances (``eye_description/config/tolerances.yaml``) for the nominal
+one, the posterior standard deviations for a calibration. Where it differs, the commands of an
+exact equilibrium of the model hold the real eye elsewhere, with other tensions and another
+stiffness, and near the workspace's edges a robot 1 σ away already lets a cable go slack or the
+eye escape (measured: the nominal model on a perturbed robot, 12 of 60 saccades slackened a cable
+and 8 escaped, some by 60–90°, from starts and targets that were sound for the model).
+
+:class:`UncertaintyScreen` predicts that spread to first order. For each uncertain quantity of the
+statics moved by one standard deviation (:func:`eye_description.calibration.one_sigma_perturbations`:
+zero offsets, stiffness, insertions, head points) and the model's commands held, the eye moves by
+``δη = K⁻¹ δτ`` (``δτ`` the torque that the change leaves at the model's rest, ``K`` its stiffness,
+paper 001 eq. 8 linearised) and each tension changes by ``δt = (∂t/∂θ) + (∂t/∂η) δη``; the
+stiffness is re-evaluated there. The root sum of squares over the quantities is the standard
+deviation. An equilibrium passes if every tension stays ``z`` standard deviations above the
+minimum plus ``margin_n`` and the smallest stiffness eigenvalue ``z`` standard deviations above
+:data:`eye_plant_sim.statics.STIFFNESS_MARGIN_N_M_PER_RAD`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from eye_description.calibration import apply_calibration, nominal_calibration, one_sigma_perturbations
+from eye_description.description import EyeDescription
+from eye_plant_sim import so3
+from eye_plant_sim.dynamics import EyeModel
+from eye_plant_sim.linearize import torque_jacobians
+from eye_plant_sim.statics import STIFFNESS_MARGIN_N_M_PER_RAD
+
+#: The overlay quantities that change the statics (the others act on sensors or dynamics).
+STATICS_QUANTITIES = ("spindle_zero_offset", "stiffness", "pretension", "insertion_correction",
+                      "head_point_correction")
+
+
+@dataclass(frozen=True)
+class Spread:
+    """First-order standard deviations at one equilibrium: tensions (6,), N; smallest stiffness, N·m/rad."""
+
+    tensions_n: np.ndarray
+    tension_sigma_n: np.ndarray
+    stiffness_n_m_per_rad: float
+    stiffness_sigma_n_m_per_rad: float
+
+    def passes(self, min_tension_n: float, z: float, margin_n: float = 0.0,
+               stiffness_floor: float = STIFFNESS_MARGIN_N_M_PER_RAD) -> tuple[bool, str]:
+        """Whether the tensions and the stiffness keep ``z`` standard deviations above their floors, and why not."""
+        low = self.tensions_n - z * self.tension_sigma_n
+        if np.any(low < min_tension_n + margin_n):
+            worst = int(np.argmin(low))
+            return False, (f"uncertain: at {z:g} standard deviations of the model's uncertainty cable {worst} could "
+                           f"fall to {low[worst]:.2f} N (model {self.tensions_n[worst]:.2f} N, sigma "
+                           f"{self.tension_sigma_n[worst]:.2f} N)")
+        stiffness = self.stiffness_n_m_per_rad - z * self.stiffness_sigma_n_m_per_rad
+        if stiffness < stiffness_floor:
+            return False, (f"uncertain: at {z:g} standard deviations the stiffness could fall to {stiffness:.3f} "
+                           f"N*m/rad (model {self.stiffness_n_m_per_rad:.3f}, sigma "
+                           f"{self.stiffness_sigma_n_m_per_rad:.3f})")
+        return True, ""
+
+
+class UncertaintyScreen:
+    """First-order spread of an equilibrium over the model's uncertainty (module doc)."""
+
+    def __init__(self, description: EyeDescription, path: str = "wrapped"):
+        nominal = description.nominal if description.nominal is not None else description
+        overlay = description.calibration if description.calibration is not None else nominal_calibration(nominal)
+        self.model = EyeModel.from_description(description, path=path)
+        self.perturbed = [EyeModel.from_description(apply_calibration(nominal, moved), path=path)
+                          for label, moved in one_sigma_perturbations(overlay)
+                          if label.split(".")[-1].split("[")[0] in STATICS_QUANTITIES]
+
+    def spread(self, rotation: np.ndarray, motor_rad: np.ndarray, tensions_n: np.ndarray) -> Spread:
+        """At the model's rest ``rotation`` (3, 3) with spindles ``motor_rad`` and ``tensions_n`` (module doc)."""
+        d_tau_d_eta, _, (d_t_d_eta, _) = torque_jacobians(self.model, rotation, tensions_n)
+        stiffness = -d_tau_d_eta
+        smallest = float(np.linalg.eigvalsh(0.5 * (stiffness + stiffness.T))[0])
+        d_tensions, d_smallest = [], []
+        for model in self.perturbed:
+            torque, tension = model.cable_torque(rotation, motor_rad)
+            moved = np.linalg.solve(stiffness, torque)
+            d_tensions.append(tension - tensions_n + d_t_d_eta @ moved)
+            there = rotation @ so3.exp(moved)
+            k = -torque_jacobians(model, there, model.tensions(there, motor_rad))[0]
+            d_smallest.append(float(np.linalg.eigvalsh(0.5 * (k + k.T))[0]) - smallest)
+        return Spread(np.asarray(tensions_n, dtype=float), np.sqrt(np.sum(np.square(d_tensions), axis=0)), smallest,
+                      float(np.sqrt(np.sum(np.square(d_smallest)))))
