@@ -32,7 +32,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
-from eye_controller.execution import ExecutedRun, NonlinearPlant
+from eye_controller.closed_loop import (CORRECTION_THRESHOLD_RAD, AimAdaptation, corrected_aim, miss_rad,
+                                       needs_correction)
+from eye_controller.execution import ExecutedRun, NonlinearPlant, PlantBatch
 from eye_controller.oculometrics import fit_duration, fit_peak_velocity, profile_shape
 from eye_controller.optimal_control import CostWeights
 from eye_controller.planner import PlannerConfig, SaccadePlan, SaccadePlanner
@@ -56,13 +58,18 @@ SERIES_DIRECTIONS = {"right": ((-1.0, 0.0), "LR", "MR"), "left": ((1.0, 0.0), "M
                      "up": ((0.0, 1.0), "SR", "IR"), "down": ((0.0, -1.0), "IR", "SR")}
 #: After the plan's last command, when the tensions count as the held step, s.
 HOLD_AFTER_S = 0.2
+#: The planner's tension floor of its target equilibria above the minimum, N (PlantModels' default).
+EQUILIBRIUM_MARGIN_N = 0.5
 
 
 def _planner(args) -> SaccadePlanner:
     weights = CostWeights(**{name: getattr(args, name) for name in CostWeights.__dataclass_fields__
                              if getattr(args, name, None) is not None})
-    config = PlannerConfig(weights=weights, torsion=TorsionRule(mode=args.torsion), solver=args.solver)
-    return SaccadePlanner(PlantModels(model_description(args)), config)
+    margin = getattr(args, "margin_n", 0.0)
+    config = PlannerConfig(weights=weights, torsion=TorsionRule(mode=args.torsion), solver=args.solver,
+                           tension_margin_n=PlannerConfig.tension_margin_n + margin)
+    return SaccadePlanner(PlantModels(model_description(args), equilibrium_margin_n=EQUILIBRIUM_MARGIN_N + margin,
+                                      uncertainty_z=getattr(args, "uncertainty_z", 0.0)), config)
 
 
 # -- the robot and the model (issue 11) ----------------------------------------------------------------
@@ -197,6 +204,8 @@ def batch(args) -> dict:
     plant = robot_plant(args, planner)
     refusals = {}
     pairs = random_saccades(planner, args.n, args.min_amp, args.max_amp, args.seed)
+    if args.correct or args.adapt:
+        return closed_loop_batch(args, planner, plant, pairs)
     records, accepted = [], []
     for start, start_eq, direction in _progress(pairs, len(pairs), "plans"):
         plan = planner.plan_gaze(direction, start, start_eq)
@@ -227,6 +236,127 @@ def batch(args) -> dict:
                   "torsion": args.torsion, "min_amp_deg": args.min_amp, "max_amp_deg": args.max_amp,
                   "solver": planner.config.solver, "robot": args.robot, "model": args.model})
     return stats
+
+
+# -- the closed loop: corrective saccades and adaptation (issue 11) ------------------------------------
+#: Trials whose medians ``adaptation_summary`` reports, in order.
+ADAPTATION_WINDOW = 20
+
+
+def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pairs) -> dict:
+    """The batch with corrective saccades (``--correct``) and adaptation (``--adapt``), :mod:`.closed_loop`.
+
+    Each trial: the primary saccade to the target's aim, run until settled; if the plant's orientation
+    misses by more than the threshold, one corrective saccade from the aim to the corrected aim, run
+    from where the primary left the eye and the motors; then the adaptation learns from the last
+    landing. Adaptation needs the trials one after another (one eye); corrections alone run every
+    trial's primary, then every trial's corrective, side by side.
+    """
+    threshold = np.deg2rad(args.correction_threshold_deg)
+    adaptation = AimAdaptation() if args.adapt else None
+    block = 1 if adaptation is not None else len(pairs)
+    runs, trials, refusals = [], [], {}
+    slack, corrective_refusals = 0, 0
+    minimum = float(np.min(planner.limits.tension_min_n))
+    feasible = lambda aim: planner.plant.equilibrium(aim).feasible
+    for first in _progress(range(0, len(pairs), block), (len(pairs) + block - 1) // block, "trials"):
+        prepared = []
+        for start, start_eq, direction in pairs[first:first + block]:
+            target = planner.config.torsion.target(direction, start=start)
+            aim = target if adaptation is None else adaptation.feasible_aim(target, feasible)[0]
+            plan = planner.plan(aim, start, start_eq)
+            if not plan.accepted:
+                refusals[plan.reason] = refusals.get(plan.reason, 0) + 1
+                continue
+            prepared.append((target, aim, plan, start_eq.command))
+        if not prepared:
+            continue
+        primary_plans = [plan for _, _, plan, _ in prepared]
+        batch = PlantBatch(plant, [plan.start for plan in primary_plans], [command for *_, command in prepared])
+        primary = _run_plans(batch, plant, primary_plans)
+        landed = [Rotation.from_matrix(samples[-1]) for samples in primary["rotations"]]
+        correctives = []
+        for (target, aim, plan, _), first_landing in zip(prepared, landed):
+            corrective = None
+            if needs_correction(target, first_landing, threshold):
+                second_aim = corrected_aim(target, aim, first_landing)
+                if feasible(second_aim):
+                    corrective = planner.plan(second_aim, aim, planner.plant.equilibrium(aim))
+                if corrective is None or not corrective.accepted:
+                    corrective_refusals += 1
+                    corrective = None
+            correctives.append(corrective)
+        final, last_aims = list(landed), [aim for _, aim, _, _ in prepared]
+        segments = [primary]
+        if any(c is not None for c in correctives):
+            held = [c if c is not None else plan for c, (_, _, plan, _) in zip(correctives, prepared)]
+            second = _run_plans(batch, plant, held, hold_only=[c is None for c in correctives])
+            segments.append(second)
+            for index, corrective in enumerate(correctives):
+                if corrective is not None:
+                    final[index] = Rotation.from_matrix(second["rotations"][index, -1])
+                    last_aims[index] = corrective.target
+        for index, ((target, aim, plan, _), corrective) in enumerate(zip(prepared, correctives)):
+            tensions = np.concatenate([segment["tensions"][index] for segment in segments])
+            slack += int(np.count_nonzero(np.any(tensions < minimum, axis=1)))
+            runs.append(saccade_run(planner, replace(plan, target=target), _executed(primary, index, plant.dt_s)))
+            if adaptation is not None:
+                adaptation.update(target, corrected_aim(target, last_aims[index], final[index]))
+            trials.append({"primary_error_rad": miss_rad(target, landed[index]),
+                           "final_error_rad": miss_rad(target, final[index]), "corrected": corrective is not None})
+    stats = batch_statistics(runs)
+    primary_errors = np.rad2deg([t["primary_error_rad"] for t in trials])
+    final_errors = np.rad2deg([t["final_error_rad"] for t in trials])
+    stats.update({
+        "final_error_deg": {"median": float(np.median(final_errors)), "max": float(np.max(final_errors))},
+        "primary_final_error_deg": {"median": float(np.median(primary_errors)), "max": float(np.max(primary_errors))},
+        "corrective_saccades": int(sum(t["corrected"] for t in trials)),
+        "corrective_refusals": corrective_refusals,
+        "within_threshold_fraction": float(np.mean(final_errors <= args.correction_threshold_deg)),
+        "correction_threshold_deg": args.correction_threshold_deg,
+        "slack_events": slack,
+        "n": args.n, "executed": len(runs), "refusals": refusals, "seed": args.seed, "torsion": args.torsion,
+        "min_amp_deg": args.min_amp, "max_amp_deg": args.max_amp, "solver": planner.config.solver,
+        "robot": args.robot, "model": args.model, "margin_n": args.margin_n, "uncertainty_z": args.uncertainty_z,
+        "correct": bool(args.correct), "adapt": bool(args.adapt)})
+    if adaptation is not None:
+        windows = [primary_errors[k:k + ADAPTATION_WINDOW] for k in range(0, len(primary_errors), ADAPTATION_WINDOW)]
+        stats["adaptation"] = primary_errors.tolist()
+        stats["adaptation_summary"] = {**adaptation.summary(), "window_trials": ADAPTATION_WINDOW,
+                                       "window_median_primary_error_deg": [float(np.median(w)) for w in windows]}
+    return stats
+
+
+def _run_plans(batch: PlantBatch, plant: NonlinearPlant, plans: list[SaccadePlan], hold_only=None) -> dict:
+    """One segment for every eye of ``batch``: each plan's commands through ``SETTLE_S`` (or, where
+    ``hold_only``, its last command held), the longest setting the segment's length."""
+    hold_only = hold_only or [False] * len(plans)
+    durations = [0.0 if hold else plan.duration_s for plan, hold in zip(plans, hold_only)]
+    times = np.arange(int(round((max(durations) + SETTLE_S) / plant.dt_s)) + 1) * plant.dt_s
+    goals = np.stack([np.broadcast_to(plan.knot_commands_rad[-1], (len(times), plan.knot_commands_rad.shape[1]))
+                      if hold else plan.command_at(times) for plan, hold in zip(plans, hold_only)])
+    return batch.run(goals)
+
+
+def _executed(samples: dict, index: int, dt_s: float) -> ExecutedRun:
+    rotations = samples["rotations"][index]
+    return ExecutedRun(np.arange(len(rotations)) * dt_s, Rotation.from_matrix(rotations), samples["omegas"][index],
+                       samples["tensions"][index], samples["commands"][index], samples["reached"][index],
+                       samples["currents"][index])
+
+
+def add_closed_loop_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--correct", action="store_true", help="a corrective saccade after a primary saccade that "
+                        "misses by more than --correction-threshold-deg (from the plant's orientation)")
+    parser.add_argument("--adapt", action="store_true", help="adapt the aim to the landing errors, trial by trial "
+                        "(eye_controller.closed_loop; the trials then run one after another)")
+    parser.add_argument("--correction-threshold-deg", type=float, default=np.degrees(CORRECTION_THRESHOLD_RAD),
+                        help="miss that triggers a corrective saccade, deg (default 0.3)")
+    parser.add_argument("--margin-n", type=float, default=0.0, help="extra tension floor, N, on the planner's "
+                        "equilibria and trajectories: safety for a model that is not yet calibrated (default 0)")
+    parser.add_argument("--uncertainty-z", type=float, default=0.0, help="refuse starts and targets that a robot "
+                        "this many standard deviations of the model's uncertainty away could not hold taut and "
+                        "stiff (eye_controller.robustness; default 0: off)")
 
 
 def pulse_step(run: ExecutedRun, plan: SaccadePlan, agonist: str, antagonist: str) -> dict:
@@ -354,6 +484,7 @@ def _parser() -> argparse.ArgumentParser:
     batch_parser.add_argument("--runs", metavar="PATH", help="also write one JSON line per saccade (inputs, costs, "
                               "measured figures) to this file")
     add_robot_arguments(batch_parser)
+    add_closed_loop_arguments(batch_parser)
     series_parser = commands.add_parser("series", parents=[common],
                                         help="the thesis's skewness series: saccades of growing amplitude from "
                                              "straight ahead")

@@ -1,0 +1,132 @@
+"""Closing the loop on a robot that is not its model: corrective saccades and saccade adaptation (no rclpy).
+
+The planner's model maps commands to orientations; the robot does so differently, so a saccade
+planned to the target ``T`` lands at ``L ≠ T``. Both mechanisms here work through the **aim**:
+the orientation ``A`` the planner plans to with its own model, whose exact equilibrium commands
+(:meth:`eye_controller.plant_models.PlantModels.equilibrium`) end the saccade. Correcting the aim
+is correcting the equilibrium commands, and every command the planner emits is then its model's
+exact no-slack equilibrium (or the trajectory to it, with the plan's tension constraints): the
+model tension never falls below the minimum plus the planner's margins.
+
+**The local error model.** Near an aim the robot's map is ``f(A) ≈ A E`` with ``E`` the miss seen
+in the body frame. Aimed at ``A`` and landed at ``L``, ``E = A⁻¹ L``, and the aim that lands on
+``T`` is ``T E⁻¹ = T L⁻¹ A`` (:func:`corrected_aim`): the aim is moved past the target by the miss,
+as a corrective saccade moves the eye. For ``A = T`` that is the naive correction ``T L⁻¹ T``.
+
+**Corrective saccades** (:func:`needs_correction`). After a saccade settles, if the measured
+orientation is more than ``threshold_rad`` (default 0.3°) from the target, one corrective saccade
+is planned from where the model believes the eye is (the aim it just reached: the held commands
+are that aim's equilibrium) to the corrected aim, as humans make a corrective saccade after an
+undershoot.
+
+**Adaptation** (:class:`AimAdaptation`). A smooth, bounded correction of the aim over the
+workspace, learnt from every trial: a normalised Gaussian radial-basis-function network over
+the target's gaze direction (Fick angles; centres every ``spacing_deg``, width ``width_deg``)
+whose output is the rotation vector ``c`` of the aim ``A = T exp(c^)``. After each trial it moves
+toward the correction the trial measured, ``c* = log(T⁻¹ A*)`` with ``A*`` the corrected aim of
+the trial's last saccade, by the normalised least-mean-squares (delta) rule with gain
+``rate``; each weight is clipped to ``max_correction_rad``, so the correction is bounded
+everywhere. This is the error-driven gain adaptation that the McLaughlin double-step paradigm
+reveals in humans (the saccade adapts to a consistent post-saccadic error over tens of trials),
+here over the whole workspace instead of one gain. An aim outside the model's workspace is
+pulled back toward the target (:meth:`AimAdaptation.feasible_aim`), so the planner never has to
+hold a command its model cannot hold without slack.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from eye_description.frames import as_gaze_angles
+
+#: Default threshold of the corrective saccade, rad (issue 11: about 0.3°).
+CORRECTION_THRESHOLD_RAD = math.radians(0.3)
+
+
+def corrected_aim(target: Rotation, aim: Rotation, landed: Rotation) -> Rotation:
+    """The aim that lands on ``target`` if aiming at ``aim`` landed at ``landed``: ``T L⁻¹ A`` (module doc)."""
+    return target * landed.inv() * aim
+
+
+def miss_rad(target: Rotation, landed: Rotation) -> float:
+    """The rotation angle between the target and where the eye landed, rad."""
+    return float((target.inv() * landed).magnitude())
+
+
+def needs_correction(target: Rotation, landed: Rotation, threshold_rad: float = CORRECTION_THRESHOLD_RAD) -> bool:
+    return miss_rad(target, landed) > threshold_rad
+
+
+@dataclass(frozen=True)
+class AdaptationConfig:
+    """The aim-correction network (module doc): centres and width in deg, gain, bound in rad."""
+
+    horizontal_deg: tuple[float, float] = (-70.0, 30.0)
+    vertical_deg: tuple[float, float] = (-45.0, 70.0)
+    spacing_deg: float = 10.0
+    width_deg: float = 12.0
+    rate: float = 0.5
+    max_correction_rad: float = math.radians(6.0)
+
+    def __post_init__(self):
+        if not (0.0 < self.rate <= 1.0 and self.spacing_deg > 0 and self.width_deg > 0
+                and self.max_correction_rad > 0):
+            raise ValueError(f"adaptation settings out of range: {self}")
+
+
+class AimAdaptation:
+    """A bounded, smooth aim correction over gaze direction, updated after each trial (module doc)."""
+
+    def __init__(self, config: AdaptationConfig = AdaptationConfig()):
+        self.config = config
+        h = np.arange(config.horizontal_deg[0], config.horizontal_deg[1] + 1e-9, config.spacing_deg)
+        v = np.arange(config.vertical_deg[0], config.vertical_deg[1] + 1e-9, config.spacing_deg)
+        self.centres_rad = np.radians(np.array([(a, b) for a in h for b in v]))
+        self.weights = np.zeros((len(self.centres_rad), 3))
+        self.updates = 0
+
+    def _activation(self, target: Rotation) -> np.ndarray:
+        """Normalised Gaussian activations (K,) of the target's gaze direction."""
+        gaze = np.asarray(as_gaze_angles(target))[:2]
+        distance2 = np.sum((self.centres_rad - gaze) ** 2, axis=1)
+        activation = np.exp(-0.5 * distance2 / math.radians(self.config.width_deg) ** 2)
+        return activation / activation.sum()
+
+    def correction(self, target: Rotation) -> np.ndarray:
+        """The aim's rotation vector ``c`` (rad, body frame) for ``target``."""
+        return self._activation(target) @ self.weights
+
+    def aim(self, target: Rotation) -> Rotation:
+        return target * Rotation.from_rotvec(self.correction(target))
+
+    def feasible_aim(self, target: Rotation, feasible, halvings: int = 4) -> tuple[Rotation, float]:
+        """The corrected aim, pulled back toward the target (halving the correction) until ``feasible(aim)``;
+        returns the aim and the fraction of the correction kept (0: the target itself)."""
+        correction = self.correction(target)
+        for step in range(halvings + 1):
+            fraction = 0.5 ** step
+            aim = target * Rotation.from_rotvec(fraction * correction)
+            if feasible(aim):
+                return aim, fraction
+        return target, 0.0
+
+    def update(self, target: Rotation, wanted_aim: Rotation) -> None:
+        """Move the correction at ``target`` toward ``log(T⁻¹ A*)`` (normalised LMS), weights clipped."""
+        activation = self._activation(target)
+        wanted = (target.inv() * wanted_aim).as_rotvec()
+        error = wanted - activation @ self.weights
+        self.weights += self.config.rate * np.outer(activation, error) / float(activation @ activation)
+        norms = np.linalg.norm(self.weights, axis=1, keepdims=True)
+        self.weights *= np.minimum(1.0, self.config.max_correction_rad / np.maximum(norms, 1e-300))
+        self.updates += 1
+
+    def summary(self) -> dict:
+        norms = np.linalg.norm(self.weights, axis=1)
+        return {"method": "normalised Gaussian RBF network over gaze, normalised LMS updates",
+                "updates": self.updates, "centres": len(self.centres_rad),
+                "max_correction_deg": float(np.degrees(norms.max())) if len(norms) else 0.0,
+                "bound_deg": math.degrees(self.config.max_correction_rad)}

@@ -1,0 +1,108 @@
+"""Corrective aims, saccade adaptation and the margins where the model is uncertain: the mechanics."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from eye_controller.closed_loop import AdaptationConfig, AimAdaptation, corrected_aim, miss_rad, needs_correction
+from eye_controller.plant_models import PlantModels
+from eye_controller.robustness import UncertaintyScreen
+from eye_description.calibration import apply_calibration, nominal_calibration
+from eye_description.description import load_description
+from eye_plant_sim.dynamics import EyeModel
+from eye_plant_sim.statics import orientation_from_angles, rest_orientation
+
+
+def _random_targets(rng, count, spread_deg=25.0):
+    return [orientation_from_angles(*np.radians([rng.uniform(-spread_deg, spread_deg),
+                                                  rng.uniform(-spread_deg, spread_deg), 0.0])) for _ in range(count)]
+
+
+def test_the_corrected_aim_lands_on_the_target_when_the_miss_is_locally_constant():
+    rng = np.random.default_rng(0)
+    miss = Rotation.from_rotvec(np.radians([0.3, -1.5, 2.0]))           # the robot lands at A·E
+    for target in _random_targets(rng, 5):
+        aim = target * Rotation.from_rotvec(rng.normal(0.0, 0.01, 3))
+        landed = aim * miss
+        assert needs_correction(target, landed)
+        assert math.degrees(miss_rad(target, corrected_aim(target, aim, landed) * miss)) < 1e-9
+
+
+def test_adaptation_learns_a_smooth_miss_and_halves_the_error_within_a_few_dozen_trials():
+    """A robot whose miss varies smoothly over the workspace (2–3°): the primary error falls trial by trial."""
+    rng = np.random.default_rng(1)
+
+    def robot(aim):                                   # lands at A·E(A), E up to about 3°
+        h, v, _ = np.degrees(aim.as_euler("ZYX"))
+        return aim * Rotation.from_rotvec(np.radians([0.5, 1.5 + 0.03 * h, -2.0 + 0.02 * v]))
+
+    adaptation = AimAdaptation()
+    targets = _random_targets(rng, 100)
+    unadapted = np.median([math.degrees(miss_rad(target, robot(target))) for target in targets])
+    errors = []
+    for target in targets:
+        aim = adaptation.aim(target)
+        landed = robot(aim)
+        errors.append(math.degrees(miss_rad(target, landed)))
+        adaptation.update(target, corrected_aim(target, aim, landed))
+    assert unadapted > 2.0 and errors[0] == pytest.approx(math.degrees(miss_rad(targets[0], robot(targets[0]))))
+    assert np.median(errors[20:40]) < 0.5 * unadapted
+    assert np.median(errors[80:]) < 0.1 * unadapted
+    assert adaptation.updates == 100
+
+
+def test_the_correction_is_bounded_and_pulled_back_where_the_model_cannot_hold_it():
+    config = AdaptationConfig(max_correction_rad=math.radians(2.0))
+    adaptation = AimAdaptation(config)
+    target = orientation_from_angles(0.0, 0.0)
+    for _ in range(20):                                            # a 30° "miss" every time
+        adaptation.update(target, target * Rotation.from_rotvec(np.radians([0.0, 30.0, 0.0])))
+    assert math.degrees(np.linalg.norm(adaptation.correction(target))) <= 2.0 + 1e-9
+    aim, kept = adaptation.feasible_aim(target, lambda a: (target.inv() * a).magnitude() < math.radians(0.6))
+    assert 0.0 < kept < 1.0 and (target.inv() * aim).magnitude() < math.radians(0.6)
+    _, none = adaptation.feasible_aim(target, lambda a: False)
+    assert none == 0.0
+
+
+@pytest.fixture(scope="module")
+def description():
+    return load_description(with_camera=False)
+
+
+def test_the_uncertainty_screen_predicts_a_robot_one_sigma_away_to_first_order(description):
+    """Linearised statics against the exact forward statics of a robot whose SR zero offset is 1 σ off."""
+    plant = PlantModels(description)
+    equilibrium = plant.equilibrium(orientation_from_angles(*np.radians([10.0, 5.0, 0.0])))
+    prior = nominal_calibration(description)
+    offsets = np.zeros(6)
+    offsets[2] = prior.uncertainties["muscles.spindle_zero_offset"][2]
+    robot = EyeModel.from_description(apply_calibration(description, prior.replaced(
+        {"muscles.spindle_zero_offset": offsets})))
+    rotation = equilibrium.rotation.as_matrix()
+    rest, converged = rest_orientation(robot, equilibrium.spindle_rad[None], rotation[None])
+    assert converged[0]
+    exact = robot.tensions(rest[0], equilibrium.spindle_rad) - equilibrium.tensions_n
+    screen = UncertaintyScreen(description)
+    spread = screen.spread(rotation, equilibrium.spindle_rad, equilibrium.tensions_n)
+    # The SR zero offset is one of the screen's perturbations: its tension change must be the exact one, and no
+    # single perturbation can exceed the root sum of squares.
+    assert np.all(np.abs(exact) <= spread.tension_sigma_n + 1e-9)
+    assert np.max(np.abs(exact)) > 0.05                             # 1° of spindle moves the tensions
+
+
+def test_a_calibrated_model_without_uncertainty_has_no_spread_and_an_uncertain_one_refuses_the_edges(description):
+    exact = apply_calibration(description, nominal_calibration(description).replaced(
+        uncertainties={name: np.zeros_like(value) for name, value in nominal_calibration(description).uncertainties.items()}))
+    plant = PlantModels(exact)
+    equilibrium = plant.equilibrium(orientation_from_angles(0.0, 0.0))
+    spread = UncertaintyScreen(exact).spread(equilibrium.rotation.as_matrix(), equilibrium.spindle_rad,
+                                             equilibrium.tensions_n)
+    assert np.all(spread.tension_sigma_n == 0.0) and spread.stiffness_sigma_n_m_per_rad == 0.0
+    # With the nominal tolerances, z = 2.5: primary position passes, 20° of adduction does not (the LR's edge).
+    cautious = PlantModels(description, uncertainty_z=2.5)
+    assert cautious.equilibrium(orientation_from_angles(0.0, 0.0)).feasible
+    edge = cautious.equilibrium(orientation_from_angles(np.radians(20.0), np.radians(-20.0)))
+    assert not edge.feasible and edge.reason.startswith("uncertain")
+    assert PlantModels(description).equilibrium(orientation_from_angles(np.radians(20.0), np.radians(-20.0))).feasible
