@@ -33,7 +33,7 @@ from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
 from eye_controller.closed_loop import (CORRECTION_THRESHOLD_RAD, AimAdaptation, corrected_aim, miss_rad,
-                                       needs_correction)
+                                       needs_correction, plausible)
 from eye_controller.execution import ExecutedRun, NonlinearPlant, PlantBatch
 from eye_controller.oculometrics import fit_duration, fit_peak_velocity, profile_shape
 from eye_controller.optimal_control import CostWeights
@@ -256,7 +256,7 @@ def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pair
     adaptation = AimAdaptation() if args.adapt else None
     block = 1 if adaptation is not None else len(pairs)
     runs, trials, refusals = [], [], {}
-    slack, corrective_refusals = 0, 0
+    slack, corrective_refusals, faults = 0, 0, 0
     minimum = float(np.min(planner.limits.tension_min_n))
     feasible = lambda aim: planner.plant.equilibrium(aim).feasible
     for first in _progress(range(0, len(pairs), block), (len(pairs) + block - 1) // block, "trials"):
@@ -300,8 +300,9 @@ def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pair
             tensions = np.concatenate([segment["tensions"][index] for segment in segments])
             slack += int(np.count_nonzero(np.any(tensions < minimum, axis=1)))
             runs.append(saccade_run(planner, replace(plan, target=target), _executed(primary, index, plant.dt_s)))
-            if adaptation is not None:
+            if adaptation is not None and plausible(target, final[index]):
                 adaptation.update(target, corrected_aim(target, last_aims[index], final[index]))
+            faults += not plausible(target, landed[index])
             trials.append({"primary_error_rad": miss_rad(target, landed[index]),
                            "final_error_rad": miss_rad(target, final[index]), "corrected": corrective is not None})
     stats = batch_statistics(runs)
@@ -312,6 +313,7 @@ def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pair
         "primary_final_error_deg": {"median": float(np.median(primary_errors)), "max": float(np.max(primary_errors))},
         "corrective_saccades": int(sum(t["corrected"] for t in trials)),
         "corrective_refusals": corrective_refusals,
+        "faults": faults,
         "within_threshold_fraction": float(np.mean(final_errors <= args.correction_threshold_deg)),
         "correction_threshold_deg": args.correction_threshold_deg,
         "slack_events": slack,

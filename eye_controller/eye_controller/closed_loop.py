@@ -14,7 +14,8 @@ in the body frame. Aimed at ``A`` and landed at ``L``, ``E = A⁻¹ L``, and the
 as a corrective saccade moves the eye. For ``A = T`` that is the naive correction ``T L⁻¹ T``.
 
 **Corrective saccades** (:func:`needs_correction`). After a saccade settles, if the measured
-orientation is more than ``threshold_rad`` (default 0.3°) from the target, one corrective saccade
+orientation is more than ``threshold_rad`` (default 0.3°) from the target (and less than
+:data:`PLAUSIBLE_MISS_RAD`: a larger miss is a fault, not the model's error), one corrective saccade
 is planned from where the model believes the eye is (the aim it just reached: the held commands
 are that aim's equilibrium) to the corrected aim, as humans make a corrective saccade after an
 undershoot.
@@ -45,6 +46,10 @@ from eye_description.frames import as_gaze_angles
 
 #: Default threshold of the corrective saccade, rad (issue 11: about 0.3°).
 CORRECTION_THRESHOLD_RAD = math.radians(0.3)
+#: A miss beyond this is no error of the model but a fault (a slack cable, an eye that escaped): nothing is
+#: corrected or learnt from it, rad. The largest miss of the nominal model on a robot perturbed by the
+#: tolerances that settled where it should was 5° (issue 11's table: 4.8° p95).
+PLAUSIBLE_MISS_RAD = math.radians(8.0)
 
 
 def corrected_aim(target: Rotation, aim: Rotation, landed: Rotation) -> Rotation:
@@ -57,8 +62,14 @@ def miss_rad(target: Rotation, landed: Rotation) -> float:
     return float((target.inv() * landed).magnitude())
 
 
+def plausible(target: Rotation, landed: Rotation) -> bool:
+    """Whether a miss is small enough to be the model's error rather than a fault (:data:`PLAUSIBLE_MISS_RAD`)."""
+    return miss_rad(target, landed) <= PLAUSIBLE_MISS_RAD
+
+
 def needs_correction(target: Rotation, landed: Rotation, threshold_rad: float = CORRECTION_THRESHOLD_RAD) -> bool:
-    return miss_rad(target, landed) > threshold_rad
+    """A plausible miss beyond the threshold."""
+    return threshold_rad < miss_rad(target, landed) <= PLAUSIBLE_MISS_RAD
 
 
 @dataclass(frozen=True)

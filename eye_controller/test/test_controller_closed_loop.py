@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from eye_controller.closed_loop import AdaptationConfig, AimAdaptation, corrected_aim, miss_rad, needs_correction
+from eye_controller.closed_loop import (PLAUSIBLE_MISS_RAD, AdaptationConfig, AimAdaptation, corrected_aim, miss_rad,
+                                       needs_correction, plausible)
 from eye_controller.plant_models import PlantModels
 from eye_controller.robustness import UncertaintyScreen
 from eye_description.calibration import apply_calibration, nominal_calibration
@@ -28,6 +29,14 @@ def test_the_corrected_aim_lands_on_the_target_when_the_miss_is_locally_constant
         landed = aim * miss
         assert needs_correction(target, landed)
         assert math.degrees(miss_rad(target, corrected_aim(target, aim, landed) * miss)) < 1e-9
+
+
+def test_a_miss_beyond_the_plausible_is_a_fault_neither_corrected_nor_learnt_from():
+    target = orientation_from_angles(*np.radians([10.0, -5.0, 0.0]))
+    small, fault = (target * Rotation.from_rotvec([0.0, angle, 0.0]) for angle in (math.radians(0.2),
+                                                                                      1.5 * PLAUSIBLE_MISS_RAD))
+    assert plausible(target, small) and not needs_correction(target, small)      # within the threshold
+    assert not plausible(target, fault) and not needs_correction(target, fault)  # an escaped eye
 
 
 def test_adaptation_learns_a_smooth_miss_and_halves_the_error_within_a_few_dozen_trials():
