@@ -13,6 +13,10 @@ Publishes, each stamped with the image's ``header.stamp``:
   the head frame from the panel's markers (eye_vision.markers). With ``orientation_from_line`` and no
   markers in view, the torsion-only orientation ``Rx(beta)`` from the line instead (valid at primary
   position: at oblique gaze the line's image tilts by perspective too, see eye_vision.line).
+- ``eye/vision/panel_pose`` (geometry_msgs/PoseStamped, frame_id ``eye_camera_optical``): the panel's
+  pose in the camera from the same markers (``R_camera_panel``, ``t_camera_panel``, solvePnP's), which
+  the panel's printed layout fixes whatever its pose in the head: what a calibration fits the
+  camera mount and the panel pose to (eye_calibration, with ``fixed_centre: false``).
 - ``eye/vision/torsion`` (sensor_msgs/JointState): ``name = ["torsion"]``, ``position = [beta]`` in
   rad, the cyclotorsion from the painted line's slope, ``beta = alpha - alpha0`` (paper 000 §II),
   positive about the line of sight (frames.py); ``velocity`` and ``effort`` are empty. alpha0 is the
@@ -37,7 +41,7 @@ import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import QuaternionStamped
+from geometry_msgs.msg import PoseStamped, QuaternionStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
@@ -45,8 +49,9 @@ from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_srvs.srv import Trigger
 
+from eye_description.calibration import calibrated_camera_and_panel, read_calibration
 from eye_description.camera import load_camera_and_panel
-from eye_description.frames import HEAD_FRAME
+from eye_description.frames import CAMERA_OPTICAL_FRAME, HEAD_FRAME
 from eye_description.node_main import spin_node
 
 from .images import ImageError, grey_from_buffer
@@ -69,6 +74,9 @@ class TorsionEstimatorNode(Node):
         super().__init__("torsion_estimator")
         self.declare_parameter("description_file", "", ParameterDescriptor(
             description="camera and panel YAML (empty: eye_description's packaged eye_camera.yaml)", read_only=True))
+        self.declare_parameter("calibration_file", "", ParameterDescriptor(
+            description="the robot's calibration overlay (eye_description.calibration; empty: nominal): its camera "
+                        "mount rotation and panel pose correct the description's", read_only=True))
         self.declare_parameter("reference_from_first_frame", True, ParameterDescriptor(
             description="alpha0 = the line angle of the first frame with a line (else line_reference_angle)"))
         self.declare_parameter("line_reference_angle", 0.0, _float_parameter(
@@ -93,6 +101,10 @@ class TorsionEstimatorNode(Node):
 
         description_file = self.get_parameter("description_file").value or None
         self.camera, self.panel = load_camera_and_panel(description_file)
+        calibration_file = self.get_parameter("calibration_file").value
+        if calibration_file:
+            self.camera, self.panel = calibrated_camera_and_panel(read_calibration(calibration_file), self.camera,
+                                                                  self.panel)
         self.counts = {"frames": 0, "lines": 0, "orientations": 0, "no_line": 0, "no_markers": 0}
         self.rejections: dict[str, int] = {}
         self._last_logged: dict[str, float] = {}
@@ -108,6 +120,7 @@ class TorsionEstimatorNode(Node):
         self.create_subscription(Image, "eye_camera/image_raw", self._on_image, image_qos)
         self.create_subscription(CameraInfo, "eye_camera/camera_info", self._on_camera_info, image_qos)
         self.orientation_publisher = self.create_publisher(QuaternionStamped, "eye/vision/orientation", 10)
+        self.panel_pose_publisher = self.create_publisher(PoseStamped, "eye/vision/panel_pose", 10)
         self.torsion_publisher = self.create_publisher(JointState, "eye/vision/torsion", 10)
         self.debug_publisher = self.create_publisher(Image, "eye/vision/debug_image", qos_profile_sensor_data)
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -212,6 +225,7 @@ class TorsionEstimatorNode(Node):
                                      rms_reprojection_px=markers.rms_reprojection_px,
                                      centre_offset_m=markers.centre_offset_m)
             self._publish_orientation(stamp, markers.rotation)
+            self._publish_panel_pose(stamp, markers.R_camera_panel, markers.t_camera_panel)
         if self.get_parameter("publish_debug_image").value:
             self._publish_debug(message.header, grey, line, markers, torsion)
 
@@ -232,6 +246,16 @@ class TorsionEstimatorNode(Node):
         message.quaternion.x, message.quaternion.y, message.quaternion.z, message.quaternion.w = (
             float(x), float(y), float(z), float(w))
         self.orientation_publisher.publish(message)
+
+    def _publish_panel_pose(self, stamp, R_camera_panel: np.ndarray, t_camera_panel: np.ndarray) -> None:
+        message = PoseStamped()
+        message.header.stamp = stamp
+        message.header.frame_id = CAMERA_OPTICAL_FRAME
+        message.pose.position.x, message.pose.position.y, message.pose.position.z = (float(v) for v in t_camera_panel)
+        x, y, z, w = Rotation.from_matrix(R_camera_panel).as_quat()
+        orientation = message.pose.orientation
+        orientation.x, orientation.y, orientation.z, orientation.w = float(x), float(y), float(z), float(w)
+        self.panel_pose_publisher.publish(message)
 
     def _publish_debug(self, header, grey, line, markers, torsion) -> None:
         camera_matrix, distortion, _ = self._intrinsics
