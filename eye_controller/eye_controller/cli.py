@@ -41,7 +41,8 @@ from eye_controller.planner import PlannerConfig, SaccadePlan, SaccadePlanner
 from eye_controller.plant_models import PlantModels
 from eye_controller.qp import SOLVERS
 from eye_controller.statistics import SaccadeRun, batch_statistics
-from eye_controller.targets import TorsionRule, direction_from_angles
+from eye_controller.targets import TorsionRule, direction_from_angles, saccade_walk
+from eye_description.description import PULLEY_MODELS, with_pulleys
 from eye_description.fields import DescriptionError
 from eye_plant_sim.robot import load_robot_description
 from eye_description.frames import MUSCLES, as_gaze_angles, gaze_direction, torsion_from_listing
@@ -73,15 +74,20 @@ def _planner(args) -> SaccadePlanner:
 
 
 # -- the robot and the model (issue 11) ----------------------------------------------------------------
+def _routed(args, calibration):
+    """The nominal description with ``calibration`` applied (``None``: none), its cables routed by ``--pulleys``."""
+    return with_pulleys(load_robot_description(calibration), args.pulleys, args.pulley_muscles)
+
+
 def model_description(args):
     """What the planner believes: the nominal description, or with the ``--model`` calibration applied."""
-    return load_robot_description(getattr(args, "model", None))
+    return _routed(args, getattr(args, "model", None))
 
 
 def robot_plant(args, planner: SaccadePlanner) -> NonlinearPlant:
     """The plant the plans run on: the ``--robot`` overlay's robot, or the planner's own model."""
     robot = getattr(args, "robot", None)
-    return NonlinearPlant(planner.plant.description if robot is None else load_robot_description(robot))
+    return NonlinearPlant(planner.plant.description if robot is None else _routed(args, robot))
 
 
 def add_robot_arguments(parser: argparse.ArgumentParser) -> None:
@@ -150,7 +156,7 @@ def single(args) -> dict:
         "slack_samples": run.slack_samples,
         "listing_deviation_deg": float(np.rad2deg(np.max(listing_deviation_rad(TorsionRule(
             primary_direction=rule.primary_direction), run.orientations)))),
-        "plan_time_ms": 1e3 * plan.plan_time_s,
+        "plan_time_ms": 1e3 * plan.plan_time_s, "pulleys": args.pulleys,
         "target_torsion_deg": float(np.rad2deg(torsion_from_listing(plan.target, rule.primary_direction))),
         "motor_speed": {"no_load_rad_s": float(planner.hardware_limits.speed_max_rad_s[0]),
                         "planned_limit_rad_s": float(planner.limits.speed_max_rad_s[0]),
@@ -195,6 +201,16 @@ def random_saccades(planner: SaccadePlanner, count: int, min_amp_deg: float, max
     return pairs
 
 
+def walk_saccades(planner: SaccadePlanner, count: int, min_amp_deg: float, max_amp_deg: float, seed: int):
+    """(start, start equilibrium, target direction) of ``make demo``'s programme: ``count`` saccades of a
+    random walk from primary position, then the saccade back to primary position."""
+    primary = TorsionRule().primary_orientation
+    targets = saccade_walk(lambda target: planner.plant.equilibrium(target).feasible, count, min_amp_deg,
+                           max_amp_deg, seed) + [primary]
+    starts = [primary] + targets[:-1]
+    return [(start, planner.plant.equilibrium(start), gaze_direction(target)) for start, target in zip(starts, targets)]
+
+
 def _progress(iterable, total, desc):
     return tqdm(iterable, total=total, desc=desc, unit="saccade", file=sys.stderr, disable=not sys.stderr.isatty())
 
@@ -203,7 +219,8 @@ def batch(args) -> dict:
     planner = _planner(args)
     plant = robot_plant(args, planner)
     refusals = {}
-    pairs = random_saccades(planner, args.n, args.min_amp, args.max_amp, args.seed)
+    pairs = walk_saccades(planner, args.n, args.min_amp, args.max_amp, args.seed) if args.walk \
+        else random_saccades(planner, args.n, args.min_amp, args.max_amp, args.seed)
     if args.correct or args.adapt:
         return closed_loop_batch(args, planner, plant, pairs)
     records, accepted = [], []
@@ -234,7 +251,7 @@ def batch(args) -> dict:
     stats = batch_statistics(runs)
     stats.update({"n": args.n, "executed": len(runs), "refusals": refusals, "seed": args.seed,
                   "torsion": args.torsion, "min_amp_deg": args.min_amp, "max_amp_deg": args.max_amp,
-                  "solver": planner.config.solver, "robot": args.robot, "model": args.model})
+                  "solver": planner.config.solver, "pulleys": args.pulleys, "robot": args.robot, "model": args.model})
     return stats
 
 
@@ -319,7 +336,7 @@ def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pair
         "slack_events": slack,
         "n": args.n, "executed": len(runs), "refusals": refusals, "seed": args.seed, "torsion": args.torsion,
         "min_amp_deg": args.min_amp, "max_amp_deg": args.max_amp, "solver": planner.config.solver,
-        "robot": args.robot, "model": args.model, "margin_n": args.margin_n, "uncertainty_z": args.uncertainty_z,
+        "pulleys": args.pulleys, "robot": args.robot, "model": args.model, "margin_n": args.margin_n, "uncertainty_z": args.uncertainty_z,
         "correct": bool(args.correct), "adapt": bool(args.adapt)})
     if adaptation is not None:
         windows = [primary_errors[k:k + ADAPTATION_WINDOW] for k in range(0, len(primary_errors), ADAPTATION_WINDOW)]
@@ -407,7 +424,7 @@ def series(args) -> dict:
             saccades.append(saccade)
             record.update({**saccade.as_dict(), **profile_shape(raw.times_s, raw.orientations, saccade)})
         records.append(record)
-    result = {"direction": args.direction, "start": "primary position", "saccades": records,
+    result = {"direction": args.direction, "start": "primary position", "pulleys": args.pulleys, "saccades": records,
               "no_load_speed_rad_s": float(planner.hardware_limits.speed_max_rad_s[0]),
               "planned_speed_limit_rad_s": float(planner.limits.speed_max_rad_s[0])}
     if len(saccades) >= 3:
@@ -467,6 +484,11 @@ def _parser() -> argparse.ArgumentParser:
                         help="target torsion for a gaze direction: Listing's law, or chosen by the planner")
     common.add_argument("--solver", choices=SOLVERS, default="daqp", help="QP solver (default daqp, see bench)")
     common.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    common.add_argument("--pulleys", choices=PULLEY_MODELS, default="none",
+                        help="rectus cable routing of the plant and the planner's model: none (paper 003's robot), "
+                             "fixed or active pulleys (positions from the description)")
+    common.add_argument("--pulley-muscles", nargs="+", metavar="M", default=None,
+                        help="only these muscles' cables pass through their pulleys (default: the four recti)")
     for name, default in CostWeights().__dict__.items():
         common.add_argument(f"--{name.replace('_', '-')}", dest=name, type=float, default=None,
                             help=f"cost weight {name} (default {default})")
@@ -483,6 +505,10 @@ def _parser() -> argparse.ArgumentParser:
     batch_parser.add_argument("--min-amp", type=float, default=5.0, help="deg")
     batch_parser.add_argument("--max-amp", type=float, default=40.0, help="deg")
     batch_parser.add_argument("--seed", type=int, default=0)
+    batch_parser.add_argument("--walk", action="store_true",
+                              help="make demo's programme instead: N saccades of a random walk from primary "
+                                   "position, each from the last one's target (eye_controller.targets.saccade_walk), "
+                                   "then back to primary position")
     batch_parser.add_argument("--runs", metavar="PATH", help="also write one JSON line per saccade (inputs, costs, "
                               "measured figures) to this file")
     add_robot_arguments(batch_parser)

@@ -52,21 +52,27 @@ loaded machine (slow motion) but never makes the bus wait long for it."""
 """The XM430 firmware control period assumed by the motor model (eye_plant_sim.motor)."""
 
 
+def by_joint(names, values, joint_names, what: str = "effort") -> np.ndarray:
+    """One finite value per joint, in ``joint_names`` order, from a JointState's ``names`` and ``values``
+    (any order); ValueError names what is wrong with the sample."""
+    names, values = list(names), list(values)
+    if len(names) != len(values) or sorted(names) != sorted(joint_names):
+        raise ValueError(f"need one {what} per joint {list(joint_names)}, got names {names} and "
+                         f"{len(values)} {what}s")
+    by_name = dict(zip(names, values))
+    ordered = np.array([by_name[name] for name in joint_names], dtype=float)
+    if not np.all(np.isfinite(ordered)):
+        raise ValueError(f"{what}s must be finite, got {values}")
+    return ordered
+
+
 def load_torque_from_tensions(names, tensions_n, joint_names, spindle_radius_m: float) -> np.ndarray:
     """The fake motors' load torque (N·m, in ``joint_names`` order): cable tension × spindle radius.
 
     ``names``/``tensions_n`` are one cable-tension sample (eye/cable_tensions: JointState names and
     efforts, N), in any order. Raises ValueError naming what is wrong with the sample.
     """
-    names, tensions = list(names), list(tensions_n)
-    if len(names) != len(tensions) or sorted(names) != sorted(joint_names):
-        raise ValueError(f"need one effort per joint {list(joint_names)}, got names {names} and "
-                         f"{len(tensions)} efforts")
-    by_name = dict(zip(names, tensions))
-    torque = np.array([by_name[name] for name in joint_names], dtype=float) * spindle_radius_m
-    if not np.all(np.isfinite(torque)):
-        raise ValueError(f"tensions must be finite, got {tensions}")
-    return torque
+    return by_joint(names, tensions_n, joint_names, "tension") * spindle_radius_m
 
 
 @dataclass
@@ -112,6 +118,16 @@ def default_motor_bank(n: int, initial_position_rad=0.0):
                      max_substep_s=EMULATION_SUBSTEP_S)
 
 
+@dataclass(frozen=True)
+class Motion:
+    """The emulated spindles' motion over one :meth:`FakeBus.advance`: after each control period, the
+    time (s, the bus's clock), angle (rad) and speed (rad/s) of every motor, rows in ``ids`` order."""
+
+    times_s: np.ndarray           # (k,)
+    positions_rad: np.ndarray     # (k, n)
+    velocities_rad_s: np.ndarray  # (k, n)
+
+
 @dataclass
 class _Chunk:
     start_s: float  # when the first byte is fully on the wire (wire timing) or 0
@@ -152,6 +168,9 @@ class FakeBus:
         self.step_motors = step_motors
         self._handlers = {code: handler for code, handler in _HANDLERS.items() if code not in set(unsupported_instructions)}
         self.step_on_io = True
+        #: Keep the motors' motion of each advance in :attr:`motion` (a lockstep driver hands it to the plant).
+        self.record_motion = False
+        self.motion: Motion | None = None
         self.log_goal_writes = False
         """Log each Sync Write of Goal Position with its arrival time (to measure plan timing from outside)."""
         """Step the motors on every host read and write (in process); a server clears it and calls advance()."""
@@ -284,15 +303,22 @@ class FakeBus:
         """
         now = self.clock() if now is None else now
         self._check_watchdogs(now)
-        periods = math.floor((now - self._last_step_s) / CONTROL_PERIOD_S)
+        # A period ends within a nanosecond of its time (a simulated clock's 5 ms is 4.999999... periods).
+        periods = math.floor((now - self._last_step_s) / CONTROL_PERIOD_S + 1e-6)
         if periods <= 0 or not self.step_motors:
             return
         if max_advance_s is not None:
             periods = max(1, min(periods, math.floor(max_advance_s / CONTROL_PERIOD_S)))
+        start = self._last_step_s
         self._last_step_s += periods * CONTROL_PERIOD_S
         if self._goals_cache is None:
             self._goals_cache = self._goals()
-        self.motors.step(periods * CONTROL_PERIOD_S, **self._goals_cache, load_torque_nm=self.load_torque_nm)
+        trace = [] if self.record_motion else None
+        self.motors.step(periods * CONTROL_PERIOD_S, **self._goals_cache, load_torque_nm=self.load_torque_nm,
+                         trace=trace)
+        if trace is not None:
+            self.motion = Motion(start + CONTROL_PERIOD_S * np.arange(1, len(trace) + 1),
+                                 np.array([p for p, _ in trace]), np.array([v for _, v in trace]))
         self._store_present()
 
     @property

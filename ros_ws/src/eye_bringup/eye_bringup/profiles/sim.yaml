@@ -5,8 +5,13 @@
 # Parameters here are only the profile's choices; every node documents its own defaults.
 profile: sim
 description: simulator and fake Dynamixel bus through the same node graph as the robot
-use_sim_time: false   # eye-graph sim --sim-time: every node on /clock, published by the plant
+# Lockstep: the plant owns /clock and steps only when the driver's motor report, the vision's frame
+# acknowledgement and any experiment script's release have come (eye_plant_sim.lockstep), so a run is
+# the same on any machine. eye-graph sim --real-time runs it on the host's clock instead.
+lockstep: true
 clock_node: plant_sim
+frame_consumers:
+  torsion_estimator: eye/vision/frame_done
 # Stopped first, in this order (torque off before anything else); then the rest, last started first,
 # so the recorder (started first) stops last and records the whole shutdown.
 shutdown_order: [dynamixel_driver, saccade_planner]
@@ -17,12 +22,19 @@ nodes:
     parameters:
       storage: mcap
       metadata: [profile=sim]
+      # The lockstep handshake is not recorded: /clock, the plant's step requests, the fake spindles'
+      # motion within each step (eye/motor_states is the bus's reading of it), the frame
+      # acknowledgements and the demo's releases. Each message and its stamp follow from the others.
+      exclude: [/rosout, /parameter_events, /clock, /eye/motor_step, /eye/motor_motion,
+                /eye/vision/frame_done, /eye_demo/sim_release]
   - name: plant_sim
     package: eye_plant_sim
     executable: plant_sim
+    cpus: [0]   # the plant and the driver answer each other every tick: on two cores, not one (graph.py)
   - name: dynamixel_driver
     package: eye_dynamixel_driver
     executable: dynamixel_driver
+    cpus: [1]
     parameters:
       port: fake
     # No respawn: the in-process fake motors end with the driver, and a new driver's would start at
