@@ -41,7 +41,8 @@ Bad samples (NaN or inf, a wrong number of joints, unknown names, a stamp earlie
 accepted one) are logged (throttled), counted and dropped; the node keeps the last good command.
 
 Parameters: ``model`` (six-cable | nori-push-pull | nori-pull-only), ``cable_path`` (wrapped |
-straight), ``pulleys`` (none | fixed | active: the rectus cable routing), ``integrator`` (rkmk4 |
+straight), ``pulleys`` (none | fixed | active: the rectus cable routing), ``robot_file`` (a calibration
+overlay: the simulated plant is that robot, not the nominal one; issue 11), ``integrator`` (rkmk4 |
 reference), ``physics_rate_hz``, ``publish_rate_hz``,
 ``input_delay_s``, ``lockstep``, ``lockstep_gates``, ``lockstep_frame_consumers``,
 ``real_time_factor``, ``clock_rate_hz``, the rate thresholds, and the synthetic eye camera's ``camera_rate_hz``
@@ -74,7 +75,7 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from eye_description.description import PULLEY_MODELS, load_description, with_pulleys
+from eye_description.description import PULLEY_MODELS, with_pulleys
 from eye_description.diagnostics import RateLog, declare_rate_thresholds, status
 from eye_description.frames import HEAD_FRAME, MUSCLES
 from eye_description.node_main import spin_node
@@ -85,6 +86,7 @@ from . import lockstep as ls
 from .cables import PATH_MODELS
 from .camera_publisher import EyeCameraPublisher
 from .eye_camera import ENCODINGS, EyeCamera
+from .robot import load_robot_description
 from .simulation import ANGLE_NAMES, INTEGRATORS, PLANT_MODELS, PlantSimulation
 
 StateListener = Callable[[Time, PlantSimulation], None]
@@ -105,6 +107,10 @@ class PlantSimNode(Node):
                        "fixed at start.", read_only=True)
         pulleys = p("pulleys", "none", f"Rectus cable routing of the six-cable eye (the description's pulleys), one "
                     f"of {list(PULLEY_MODELS)}; fixed at start.", read_only=True)
+        robot_file = p("robot_file", "", "The robot this plant is: a calibration overlay of the nominal description "
+                       "(eye_description.calibration, e.g. from eye-sim perturb; empty: the nominal robot). Refused, "
+                       "naming the field, if six taut cables cannot hold primary position; fixed at start.",
+                       read_only=True)
         integrator = p("integrator", "rkmk4", "rkmk4: fixed-step RKMK4 on SO(3); reference: DOP853 per tick (slow, "
                        f"for checks). One of {list(INTEGRATORS)}; fixed at start.", read_only=True)
         physics_rate_hz = p("physics_rate_hz", 1000.0, "Physics steps per simulated second; fixed at start.",
@@ -149,7 +155,7 @@ class PlantSimNode(Node):
 
         self._tick_s = 1.0 / publish_rate_hz
         steps_per_tick = physics_rate_hz / publish_rate_hz
-        description = with_pulleys(load_description(), pulleys)
+        description = with_pulleys(load_robot_description(robot_file or None, path=cable_path), pulleys)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.lockstep: ls.Lockstep | None = None
         if self._lockstep_on:

@@ -97,6 +97,19 @@ def test_plant_follows_motor_states_and_drops_bad_input(ros_run, probe):
     assert node.stop() == 0, node.output()
 
 
+def test_a_robot_file_that_cannot_hold_primary_position_is_refused(ros_run, tmp_path):
+    from eye_description.calibration import nominal_calibration, write_calibration
+
+    description = load_description()
+    calibration = nominal_calibration(description)
+    stiffness = np.array(calibration.value("muscles.stiffness"), dtype=float)
+    stiffness[0] *= -1.0
+    write_calibration(calibration.replaced({"muscles.stiffness": stiffness}), tmp_path / "robot.yaml")
+    node = ros_run("eye_plant_sim", "plant_sim", "--ros-args", "-p", f"robot_file:={tmp_path / 'robot.yaml'}")
+    assert node.process.wait(timeout=60) != 0
+    assert "stiffness" in node.output(), node.output()
+
+
 class Motors:
     """Stands in for the lockstep driver: answers each eye/motor_step with the spindles' motion over it
     (held at ``positions``), each 1 ms, stamped with the step's start."""

@@ -104,3 +104,25 @@ def test_elastic_energy_with_per_cable_stiffness(description):
     _, stretch, _, _ = model.cable_state(rotations, motors)
     np.testing.assert_allclose(model.potential_energy(rotations, motors),
                                0.5 * np.sum(k * np.maximum(stretch, 0.0) ** 2, axis=1), rtol=1e-12)
+
+
+def test_the_node_core_simulates_the_robot_file_not_the_nominal_robot(description, tmp_path):
+    """plant_sim's robot_file: the simulation built from the loaded overlay, held at the nominal model's
+    primary equilibrium, comes to rest where that robot's forward statics put the eye, not at primary position."""
+    from scipy.spatial.transform import Rotation
+
+    from eye_plant_sim.simulation import PlantSimulation
+    from eye_plant_sim.statics import rest_orientation
+
+    robot, _ = perturbed_robot(2, description=description)
+    write_calibration(robot, tmp_path / "robot.yaml")
+    command = solve_equilibrium(EyeModel.from_description(description), Rotation.identity()).motor_positions_rad
+    rest, converged = rest_orientation(EyeModel.from_description(apply_calibration(description, robot)),
+                                       command[None], np.eye(3)[None])
+    assert converged[0] and math.degrees(Rotation.from_matrix(rest[0]).magnitude()) > 0.5   # the robot differs
+    simulation = PlantSimulation(load_robot_description(tmp_path / "robot.yaml"))
+    for k in range(300):                                           # 1.5 s of 200 Hz motor reports
+        simulation.apply_motor_state(MUSCLES, list(command), 0.005 * k)
+        simulation.advance(0.005 * k)
+    error = Rotation.from_matrix(rest[0]).inv() * Rotation.from_matrix(simulation.rotation)
+    assert math.degrees(error.magnitude()) < 0.01
