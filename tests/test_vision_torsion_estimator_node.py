@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import QuaternionStamped
+from geometry_msgs.msg import PoseStamped, QuaternionStamped
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rcl_interfaces.srv import SetParameters
@@ -45,11 +45,13 @@ class Probe:
         self.images = self.node.create_publisher(Image, "eye_camera/image_raw", qos_profile_sensor_data)
         self.infos = self.node.create_publisher(CameraInfo, "eye_camera/camera_info", qos_profile_sensor_data)
         self.orientations: list[QuaternionStamped] = []
+        self.panel_poses: list[PoseStamped] = []
         self.torsions: list[JointState] = []
         self.debug: list[Image] = []
         self.diagnostics: list[DiagnosticArray] = []
         self.node.create_subscription(QuaternionStamped, "eye/vision/orientation", self.orientations.append, 10)
         self.node.create_subscription(JointState, "eye/vision/torsion", self.torsions.append, 10)
+        self.node.create_subscription(PoseStamped, "eye/vision/panel_pose", self.panel_poses.append, 10)
         self.node.create_subscription(Image, "eye/vision/debug_image", self.debug.append, qos_profile_sensor_data)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics.append, 10)
 
@@ -144,6 +146,18 @@ def test_encodings_give_the_same_estimate_with_the_image_stamp(ros_run, probe, e
         q = orientation.quaternion
         error = (truth.inv() * Rotation.from_quat([q.x, q.y, q.z, q.w])).as_rotvec()
         assert np.all(np.abs(np.degrees(error)) <= 0.2), encoding
+    # The markers' pose of the panel in the camera, with the image's stamp: the camera's centre in the
+    # panel frame is where the description puts it for the rendered orientation (to 0.5 mm; eye_calibration
+    # measured 0.12-0.16 mm RMS per frame).
+    assert probe.spin_until(lambda: any(_stamp(m) == stamp for m in probe.panel_poses))
+    pose = next(m for m in probe.panel_poses if _stamp(m) == stamp)
+    assert pose.header.frame_id == "eye_camera_optical"
+    o, t = pose.pose.orientation, pose.pose.position
+    R_camera_panel = Rotation.from_quat([o.x, o.y, o.z, o.w]).as_matrix()
+    centre = -R_camera_panel.T @ np.array([t.x, t.y, t.z])
+    camera, panel = load_camera_and_panel()
+    expected = panel.R_head_panel.T @ (truth.as_matrix() @ camera.t_eye_camera - panel.t_head_panel)
+    assert np.linalg.norm(centre - expected) < 0.5e-3
     assert probe.spin_until(lambda: len(probe.debug) > 0)
     debug = probe.debug[-1]
     assert debug.encoding == "rgb8" and (debug.width, debug.height) == (640, 480)
