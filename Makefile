@@ -2,7 +2,7 @@
 PYTHON ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
-PACKAGES := eye_description eye_plant_sim eye_controller eye_vision eye_dynamixel_driver ros_ws/src/eye_bringup
+PACKAGES := eye_description eye_plant_sim eye_controller eye_vision eye_dynamixel_driver eye_calibration ros_ws/src/eye_bringup
 STAMP := $(VENV)/.installed
 
 .PHONY: venv demo test colcon clean

@@ -1,4 +1,4 @@
-"""The six packages are real ament_python packages that colcon builds and `ros2 run` can find.
+"""The seven packages are real ament_python packages that colcon builds and `ros2 run` can find.
 
 `ros2 run <package> <executable>` looks the package up in the ament index
 (AMENT_PREFIX_PATH) and runs ``<prefix>/lib/<package>/<executable>``. This test
@@ -20,7 +20,8 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 WORKSPACE_SRC = REPO / "ros_ws" / "src"
-PACKAGES = ("eye_description", "eye_plant_sim", "eye_controller", "eye_vision", "eye_dynamixel_driver", "eye_bringup")
+PACKAGES = ("eye_description", "eye_plant_sim", "eye_controller", "eye_vision", "eye_dynamixel_driver", "eye_calibration",
+            "eye_bringup")
 
 
 def declared_executables(package: str) -> list[str]:
@@ -40,7 +41,7 @@ def test_package_manifest_is_format_3_ament_python(package):
     assert depends, "package.xml declares no dependencies"
 
 
-def test_five_packages_are_linked_from_the_workspace():
+def test_the_core_packages_are_linked_from_the_workspace():
     for package in PACKAGES[:-1]:
         link = WORKSPACE_SRC / package
         assert link.is_symlink() and link.resolve() == (REPO / package).resolve()

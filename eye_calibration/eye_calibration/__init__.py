@@ -1,0 +1,1 @@
+"""Calibration of the robotic eye from recorded data (issue 11): no rclpy in the core."""

@@ -1,0 +1,90 @@
+"""The calibration's sensor models against what the sensors do: the vision pipeline on rendered frames, the XM430 model's friction."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from eye_calibration.recording import ExtractionConfig, Recording, extract
+from eye_calibration.sensors import (CURRENT_TENSION_SIGMA_N, VISION_ROTATION_SIGMA_RAD, VisionModel, camera_in_panel,
+                                     friction_tension_n, tension_from_current)
+from eye_description.calibration import apply_calibration, nominal_calibration
+from eye_description.description import load_description
+from eye_plant_sim.eye_camera import EyeCamera
+from eye_plant_sim.motor import MotorBank, OperatingMode
+from eye_plant_sim.statics import orientation_from_angles
+from eye_vision.markers import MarkerOrientation
+
+
+@pytest.fixture(scope="module")
+def description():
+    return load_description()
+
+
+def test_vision_model_predicts_the_pipeline_on_a_robot_whose_camera_and_panel_are_off(description):
+    """The free-pose marker estimator, assuming the nominal camera and panel, reports what VisionModel says."""
+    mount, turn, shift = np.radians([0.4, -0.3, 0.5]), np.radians([0.8, 1.0, -0.6]), np.array([0.004, -0.003, 0.005])
+    robot = apply_calibration(description, nominal_calibration(description).replaced(
+        {"camera.mount_rotation": mount, "panel.rotation_correction": turn, "panel.position_correction": shift}))
+    camera = EyeCamera(robot.camera, robot.panel, noise_sigma=2.0, blur_px=0.7, supersample=1, seed=3)
+    estimator = MarkerOrientation(description.camera.camera_matrix, description.camera.distortion, description.panel,
+                                  description.camera.R_eye_camera, description.camera.t_eye_camera, fixed_centre=False)
+    model = VisionModel(description.camera, description.panel)
+    rotations = [orientation_from_angles(*np.radians(a)) for a in ((0, 0, 0), (-25, 15, 4))]
+    reported, centres = model.predict(np.stack([r.as_matrix() for r in rotations]), mount, turn, shift)
+    for rotation, predicted, centre in zip(rotations, reported, centres):
+        estimate = estimator.estimate(camera.render(rotation))
+        assert estimate is not None
+        bias = Rotation.from_matrix(rotation.as_matrix().T @ estimate.rotation.as_matrix()).magnitude()
+        error = Rotation.from_matrix(predicted.T @ estimate.rotation.as_matrix()).as_rotvec()
+        assert math.degrees(bias) > 0.5                      # the errors matter ...
+        assert np.all(np.abs(error) < 4 * VISION_ROTATION_SIGMA_RAD)   # ... and the model explains them
+        assert np.linalg.norm(camera_in_panel(estimate.R_camera_panel, estimate.t_camera_panel) - centre) < 0.5e-3
+
+
+@pytest.mark.parametrize("approach", [1.0, -1.0])
+def test_a_motor_at_rest_holds_its_load_with_the_friction_against_its_last_motion(description, approach):
+    """XM430 model (position mode): c·i − s·τc/r_s is the cable's tension within the stated 0.3 N."""
+    motor, r_s = description.motor, description.cables.spindle_radius_m
+    tension = 3.0
+    bank = MotorBank(motor, 1, initial_position_rad=-0.2 * approach)
+    for _ in range(600):                                    # approach the goal 0 from below (+) or above (−)
+        bank.step(1e-3, mode=OperatingMode.POSITION, torque_enabled=True, goal_position_rad=0.0,
+                  load_torque_nm=tension * r_s)
+    assert abs(bank.velocity_rad_s[0]) < 1e-6
+    gain = motor.torque_constant_n_m_per_a / r_s
+    read = tension_from_current(description, [gain], bank.current_a, [approach])[0]
+    assert read == pytest.approx(tension, abs=CURRENT_TENSION_SIGMA_N)
+    # Ignoring the friction's direction would be off by its whole band, 1.3 N.
+    assert abs(gain * bank.current_a[0] - tension) == pytest.approx(friction_tension_n(description), rel=0.2)
+
+
+def _recording(drift_second_hold: bool):
+    """Three holds of 0.7 s joined by 0.2 s ramps, at 200 Hz, with 30 Hz vision."""
+    times = np.round(np.arange(0.0, 2.5, 0.005), 3)
+    spindle = np.interp(times, [0.0, 0.7, 0.9, 1.6, 1.8, 2.5], [0.0, 0.0, 0.1, 0.1, 0.05, 0.05])
+    positions = np.column_stack([spindle * (m + 1) for m in range(6)])
+    vision_times = np.round(np.arange(0.0, 2.5, 1 / 30), 3)
+    angle = np.interp(vision_times, [0.0, 0.7, 0.9, 1.6, 1.8, 2.5], [0.0, 0.0, 0.1, 0.1, 0.05, 0.05])
+    if drift_second_hold:
+        angle = angle + np.where((vision_times > 0.9) & (vision_times < 1.6), 0.02 * (vision_times - 0.9), 0.0)
+    rotations = Rotation.from_rotvec(np.column_stack([np.zeros_like(angle), angle, np.zeros_like(angle)])).as_matrix()
+    return Recording(times, positions, np.full_like(positions, 0.03), vision_times, rotations,
+                     np.zeros((len(vision_times), 3)))
+
+
+def test_settled_postures_and_their_approach_are_found_in_the_data():
+    pulse = 2 * math.pi / 4096
+    postures, transients = extract(_recording(False), pulse, ExtractionConfig())
+    assert len(postures) == 3 and len(transients) == 2
+    np.testing.assert_array_equal(postures[1].approach, np.ones(6))     # wound in to the second hold
+    np.testing.assert_array_equal(postures[2].approach, -np.ones(6))    # unwound to the third
+    np.testing.assert_array_equal(postures[0].approach, np.zeros(6))    # never moved: unknown
+    assert postures[1].frames >= 3 and postures[1].window_s[1] == pytest.approx(1.6, abs=0.01)
+
+
+def test_a_posture_whose_eye_still_moves_is_not_taken_as_settled():
+    pulse = 2 * math.pi / 4096
+    postures, _ = extract(_recording(True), pulse, ExtractionConfig())
+    assert len(postures) == 2
