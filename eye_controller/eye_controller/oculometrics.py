@@ -310,8 +310,9 @@ AMP_CONSTANT_BOUNDS_RAD = (1e-6, 100.0)
 def _velocity_fit(a: np.ndarray, v: np.ndarray):
     """Least squares of ``V = Vmax·(1 − e^(−A/C))`` over the last axis, with C in :data:`AMP_CONSTANT_BOUNDS_RAD`.
 
-    Variable projection: for a given C the model is linear in Vmax, so ``Vmax(C) = Σvf / Σf²``
-    with ``f = 1 − e^(−A/C)`` and the residual is a function of C alone. Its minimum is bracketed
+    Variable projection (Golub & Pereyra, SIAM J. Numer. Anal. 10, 1973): for a given C the model is
+    linear in Vmax, so ``Vmax(C) = Σvf / Σf²`` with ``f = 1 − e^(−A/C)`` and the residual is a
+    function of C alone. Its minimum is bracketed
     on a grid of 64 points in log C and refined by golden-section search to 1e-12 in log C.
     Vectorised over leading axes (a bootstrap's resamples); returns ``(vmax, C)``.
     """
@@ -346,15 +347,10 @@ def _velocity_fit(a: np.ndarray, v: np.ndarray):
 
 
 def fit_peak_velocity(amplitudes_rad, peak_velocities_rad_s) -> VelocityFit:
-    """Fit ``V = Vmax·(1 − e^(−A/C))`` by least squares (rad, rad/s; :func:`_velocity_fit`), C in
-    :data:`AMP_CONSTANT_BOUNDS_RAD`.
+    """Fit ``V = Vmax·(1 − e^(−A/C))`` by least squares (rad, rad/s; :func:`_velocity_fit`).
 
-    The model is linear in Vmax, so the fit is solved by variable projection (Golub & Pereyra,
-    SIAM J. Numer. Anal. 10, 1973): for each C the best Vmax is ``Σ v f / Σ f²`` with
-    ``f = 1 − e^(−A/C)``, and the residual of that best Vmax is minimised over log C alone (a grid
-    bracket, then golden section), for all of a bootstrap's resamples at once. If the data do not saturate, C grows toward
-    its bound and Vmax with it: the fit is then only the initial slope ``Vmax/C``; check
-    ``amp_constant_rad``.
+    If the data do not saturate, C grows toward its bound (100 rad) and Vmax with
+    it: the fit is then only the initial slope ``Vmax/C``; check ``amp_constant_rad``.
     """
     a = np.asarray(amplitudes_rad, dtype=float)
     v = np.asarray(peak_velocities_rad_s, dtype=float)
