@@ -22,11 +22,12 @@ Topics (relative names, so ``/eye/...`` in the root namespace):
 **Lockstep** (``lockstep: true``, with ``port: fake`` only; the sim profile): there is no cycle
 timer. The driver runs one bus cycle for each ``eye/motor_step`` (sensor_msgs/JointState from the
 plant, :mod:`eye_plant_sim.lockstep`): the fake motors advance to its ``header.stamp`` under its
-efforts as load torques (N·m), the plan is sampled at that time, and the state is published
-stamped with it. It then publishes ``eye/motor_motion`` (trajectory_msgs/JointTrajectory, stamped
-with the step's start): the emulated spindles' angle (rad) and speed (rad/s) after each 1 ms
-control period of the step, which the plant integrates the eye with (the cable is driven by the
-spindle itself, not by the 1.5 mrad steps of its position register). So the motors, and
+efforts as load torques (N·m), and it publishes ``eye/motor_motion`` (trajectory_msgs/JointTrajectory,
+stamped with the step's start): the emulated spindles' angle (rad) and speed (rad/s) after each
+1 ms control period of the step, which the plant integrates the eye with (the cable is driven by
+the spindle itself, not by the 1.5 mrad steps of its position register). Then the plan is sampled
+at that time, the bus cycle runs, and the state is published stamped with it: the motion does not
+depend on the cycle, so the plant integrates the eye while the driver runs it. So the motors, and
 everything the plan does, run on simulated time.
 
 Torque goes off on Ctrl-C, SIGTERM and any exit; the Bus Watchdog stops the motors if the
@@ -255,7 +256,8 @@ class DynamixelDriverNode(Node):
         self.plan = plan
 
     def _on_motor_step(self, msg: JointState) -> None:
-        """Lockstep: advance the fake motors to the step's time under its loads, then run the bus cycle there."""
+        """Lockstep: advance the fake motors to the step's time under its loads, publish their motion, then run
+        the bus cycle there (the plant's next step waits for the motion, not for the cycle)."""
         step_ns = Time.from_msg(msg.header.stamp).nanoseconds
         if step_ns <= self._cycle_ns:
             if step_ns == self._cycle_ns and self._last_motion is not None:
@@ -269,8 +271,8 @@ class DynamixelDriverNode(Node):
         self.fake_bus.set_load_torque(load)
         start_ns, self._cycle_ns = self._cycle_ns, step_ns
         self.fake_bus.advance()
-        self._on_cycle()
         self._publish_motion(start_ns)
+        self._on_cycle()
 
     def _publish_motion(self, start_ns: int) -> None:
         """Lockstep: the fake spindles' motion over the step just taken, each 1 ms control period, for the plant."""
