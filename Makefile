@@ -9,10 +9,11 @@ STAMP := $(VENV)/.installed
 
 venv: $(STAMP)
 
-# The venv is rebuilt when the pins or any package's setup.py change.
+# The venv is rebuilt when the pins or any package's setup.py change. --no-compile: Python compiles
+# each module on its first import, so the thousands that nothing imports are never compiled.
 $(STAMP): requirements.txt $(foreach p,$(PACKAGES),$(p)/setup.py)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-compile -r requirements.txt
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation $(foreach p,$(PACKAGES),-e $(p))
 	touch $(STAMP)
 
