@@ -34,6 +34,7 @@ def spin_node(make_node: Callable[[], NodeT], *, name: str, args: list[str] | No
               fatal_errors: tuple[type[Exception], ...] = (ValueError,),
               close: Callable[[NodeT], None] | None = None,
               finished: Callable[[NodeT], bool] | None = None,
+              exit_code: Callable[[NodeT], int] | None = None,
               poll_period_s: float = 0.05) -> int:
     """Build a node with ``make_node`` and spin it until a signal, an external shutdown or ``finished``.
 
@@ -44,17 +45,21 @@ def spin_node(make_node: Callable[[], NodeT], *, name: str, args: list[str] | No
         fatal_errors: exceptions that mean bad configuration: logged as FATAL, exit code 2.
         close: runs once before the node is destroyed (torque off, close the bag, stop playback).
         finished: polled between callbacks; True ends the spin (e.g. a player at the end of its bag).
+        exit_code: asked after ``close`` for the exit code of a node that ran (e.g. 1 for a recorder
+            whose disk failed, so that a supervisor sees the loss); 0 if not given.
         poll_period_s: the longest wait for work between two checks of the stop flag, s.
 
     Returns:
-        The process exit code: 0 after a signal, an external shutdown or ``finished``; 2 after a
-        ``fatal_errors`` exception. Any other exception propagates (a bug should be loud).
+        The process exit code: ``exit_code(node)`` (default 0) after a signal, an external shutdown or
+        ``finished``; 2 after a ``fatal_errors`` exception. Any other exception propagates (a bug
+        should be loud).
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
     node: NodeT | None = None
+    code = 0
     try:
         node = make_node()
         executor = SingleThreadedExecutor()
@@ -70,6 +75,8 @@ def spin_node(make_node: Callable[[], NodeT], *, name: str, args: list[str] | No
         if node is not None:
             if close is not None:
                 close(node)
+            if exit_code is not None:
+                code = exit_code(node)
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return code

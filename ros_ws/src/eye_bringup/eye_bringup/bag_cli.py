@@ -3,7 +3,9 @@
 ``eye-bag info BAG [--json]`` lists storage, duration, topics with types, counts
 and offered QoS, and the bag's custom_data (like ``ros2 bag info``).
 ``eye-bag recover BAG [--out DIR]`` rebuilds a complete bag from one whose
-recorder was killed outright (no ``metadata.yaml``), from what reached the disk.
+recorder was killed outright (no ``metadata.yaml``), from what reached the disk of
+each of its storage files (a split bag's too), skipping corrupt records and saying
+which; it exits 1 if it skipped a corrupt record (the bag is rebuilt all the same).
 ``eye-bag bench [--storage mcap|sqlite3] [--json]`` times the recorder's write
 path on this machine (CDR trim of rclpy-serialized bytes + rosbags write, through
 the queued writer thread): 1 kHz-style JointState and 640×480 rgb8 images, and
@@ -83,7 +85,10 @@ def main(argv=None) -> int:
             result = info(args.bag)
         elif args.command == "recover":
             out = args.out or f"{str(args.bag).rstrip('/')}_recovered"
-            result = {"bag": str(args.bag), "recovered": out, "counts": recover(args.bag, out)}
+            recovery = recover(args.bag, out)
+            result = {"bag": str(args.bag), "recovered": out, "files": recovery.files, "counts": recovery.counts,
+                      "skipped": recovery.skipped, "corrupt": recovery.corrupt, "skipped_bytes": recovery.skipped_bytes,
+                      "problems": recovery.problems}
         else:
             result = bench(args.storage, args.states, args.images)
     except (BagError, OSError, KeyError) as exc:
@@ -93,9 +98,13 @@ def main(argv=None) -> int:
         print(json.dumps(result))
     elif args.command == "recover":
         total = sum(result["counts"].values())
-        print(f"{result['recovered']}: {total} messages recovered from {result['bag']}")
+        print(f"{result['recovered']}: {total} messages recovered from {result['bag']} ({', '.join(result['files'])})")
         for topic, count in result["counts"].items():
             print(f"  {topic}: {count}")
+        if result["skipped"]:
+            print(f"skipped {dict(result['skipped'])}, {result['skipped_bytes']} bytes unread:", file=sys.stderr)
+            for problem in result["problems"]:
+                print(f"  {problem}", file=sys.stderr)
     elif args.command == "info":
         print(f"{result['path']}: rosbag2 v{result['version']} {result['storage']}, {result['duration_s']:.3f} s, "
               f"{result['message_count']} messages")
@@ -109,7 +118,7 @@ def main(argv=None) -> int:
             r = result[label]
             print(f"{label}: {r['messages_per_s']:.0f} msg/s, {r['mb_per_s']:.1f} MB/s ({r['messages']} messages)")
         print(f"needed: 1000 msg/s JointState + {result['needed']['image_mb_per_s']:.1f} MB/s images")
-    return 0
+    return 1 if args.command == "recover" and result["corrupt"] else 0
 
 
 if __name__ == "__main__":

@@ -13,6 +13,13 @@ short bag is complete (metadata written). Counts per topic, the writer backlog
 and dropped messages are published on ``/diagnostics`` every second and logged
 at the end.
 
+Nothing is lost silently (:mod:`eye_bringup.bag`): a writer failure (disk full, I/O
+error) or a disk below ``disk_stop_mb`` stops the recording at once: ``/diagnostics``
+goes to ERROR that moment, the bag is closed as far as the disk allows, and the node
+exits with code 1, counting every message not saved. Messages lost before they reach
+the recorder (a full subscription queue, a best-effort network loss) are counted from
+gaps in each publisher's DDS sequence numbers (``lost before the recorder``).
+
 Parameters (all fixed once the node runs):
   ``output`` (string): bag directory to create; default ``eye_<UTC date_time>``.
   ``storage`` (string): ``mcap`` (default) or ``sqlite3``.
@@ -29,6 +36,9 @@ Parameters (all fixed once the node runs):
   (SIGKILL, power loss) loses at most this much, and ``eye-bag recover`` rebuilds the bag.
   ``metadata`` (string[]): ``key=value`` pairs stored in the bag's ``custom_data``
   (e.g. ``profile=sim``, ``min_tension_n=0.5`` for the analysis).
+  ``disk_warn_mb``, ``disk_stop_mb`` (int): free space on the bag's disk below which the recorder
+  warns (2048 MiB), and below which it does not start or stops cleanly (256 MiB, more than a flush
+  period of camera images).
 """
 
 from __future__ import annotations
@@ -43,7 +53,8 @@ from rclpy.node import Node
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from rclpy.parameter import Parameter
 
-from eye_bringup.bag import STORAGES, BagError, BagWriter, QueuedBagWriter
+from eye_bringup.bag import (STORAGES, BagError, BagWriter, DiskLimits, PublicationGaps, QueuedBagWriter,
+                             recording_health)
 from eye_bringup.topic_monitor import message_type
 from eye_bringup.ros_interop import subscription_qos, to_bag_qos, string_array_parameter
 from eye_description.node_main import spin_node
@@ -84,6 +95,12 @@ class Recorder(Node):
             floating_point_range=[FloatingPointRange(from_value=0.05, to_value=600.0, step=0.0)], **fixed))
         self.declare_parameter("metadata", Parameter.Type.STRING_ARRAY, ParameterDescriptor(
             type=string_array, description="key=value pairs for the bag's custom_data", **fixed))
+        mebibytes = [IntegerRange(from_value=0, to_value=1 << 30, step=1)]
+        self.declare_parameter("disk_warn_mb", DiskLimits.warn_bytes >> 20, ParameterDescriptor(
+            description="warn when the bag's disk has less free space, MiB", integer_range=mebibytes, **fixed))
+        self.declare_parameter("disk_stop_mb", DiskLimits.stop_bytes >> 20, ParameterDescriptor(
+            description="stop recording cleanly (or do not start) below this free space, MiB",
+            integer_range=mebibytes, **fixed))
 
         storage = self.get_parameter("storage").value
         if storage not in STORAGES:
@@ -99,15 +116,20 @@ class Recorder(Node):
         custom.setdefault("recorder", "eye_bringup/recorder")
 
         self.bag_path = output
-        self._writer = QueuedBagWriter(lambda: BagWriter(output, storage, custom_data=custom),
-                                      on_error=self.get_logger().error,
-                                      flush_period_s=self.get_parameter("flush_period_s").value)
         self._recorded: dict[str, object] = {}
         self._skipped: dict[str, str] = {}
+        self._gaps = PublicationGaps()
+        self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        disk = DiskLimits(warn_bytes=self.get_parameter("disk_warn_mb").value << 20,
+                          stop_bytes=self.get_parameter("disk_stop_mb").value << 20)
+        self._writer = QueuedBagWriter(lambda: BagWriter(output, storage, custom_data=custom),
+                                      on_error=self.get_logger().error,
+                                      flush_period_s=self.get_parameter("flush_period_s").value,
+                                      on_failure=self._on_writer_failure, on_warning=self.get_logger().warning,
+                                      disk=disk)
         self._use_sim_time = self.get_parameter("use_sim_time").value
         self._closed = False
 
-        self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._discover()
         steady = Clock(clock_type=ClockType.STEADY_TIME)  # discovery must not wait for /clock under sim time
         self.create_timer(self.get_parameter("discovery_period_s").value, self._discover, clock=steady)
@@ -132,6 +154,9 @@ class Recorder(Node):
             if not offered:
                 continue  # only subscribers so far: wait for a publisher to learn its QoS
             self._subscribe(topic, types[0], offered)
+        for topic in self._recorded:
+            if topic not in self._gaps.unmeasurable and self.count_publishers(topic) > 1:
+                self._gaps.mark_unmeasurable(topic)  # interleaved sequence numbers: losses not countable
 
     def _skip(self, topic: str, reason: str) -> None:
         self._skipped[topic] = reason
@@ -153,17 +178,41 @@ class Recorder(Node):
     def _on_message(self, topic: str, msgtype: str, qos, raw: bytes, info) -> None:
         stamp = self.get_clock().now().nanoseconds if self._use_sim_time else info["received_timestamp"]
         self._writer.put(topic, msgtype, qos, stamp, raw)
+        if self._gaps.observe(topic, info.get("publication_sequence_number")):
+            self.get_logger().error(f"{topic}: {self._gaps.lost[topic]} messages lost before the recorder so far "
+                                    f"(gaps in the publisher's sequence numbers)", throttle_duration_sec=1.0)
+
+    def _on_writer_failure(self, message: str) -> None:
+        """From the writing thread: say it loudly and at once; the spin loop then ends the node (exit code 1)."""
+        self.get_logger().error(message)
+        self._publish_diagnostics()
+
+    @property
+    def failed(self) -> bool:
+        return self._writer.failed
+
+    @property
+    def exit_code(self) -> int:
+        """1 if the recording stopped early (its messages counted as dropped), else 0."""
+        return 1 if self._writer.failed else 0
 
     def _publish_diagnostics(self) -> None:
         stats = self._writer.stats
         status = DiagnosticStatus(name="eye_bringup: recorder", hardware_id=self.bag_path)
-        status.level = DiagnosticStatus.ERROR if stats.dropped else DiagnosticStatus.OK
-        status.message = f"{stats.written} written, {stats.dropped} dropped"
+        level, status.message = recording_health(stats, self._gaps.total)
+        status.level = getattr(DiagnosticStatus, level)
         status.values = [KeyValue(key="bag", value=self.bag_path),
                          KeyValue(key="received", value=str(stats.received)),
                          KeyValue(key="written", value=str(stats.written)),
+                         KeyValue(key="durable", value=str(stats.durable)),
                          KeyValue(key="dropped", value=str(stats.dropped)),
+                         KeyValue(key="lost_before_recorder", value=str(self._gaps.total)),
+                         KeyValue(key="free_mb", value=str((stats.free_bytes or 0) >> 20)),
+                         KeyValue(key="failure", value=stats.failure),
                          KeyValue(key="backlog_peak", value=str(stats.backlog_peak))]
+        status.values += [KeyValue(key=f"lost {t}", value=str(n)) for t, n in sorted(self._gaps.lost.items())]
+        status.values += [KeyValue(key=f"loss not measurable {t}", value="several publishers")
+                          for t in sorted(self._gaps.unmeasurable)]
         status.values += [KeyValue(key=f"count {t}", value=str(n)) for t, n in list(self._writer.counts.items())]
         status.values += [KeyValue(key=f"error {t}", value=e) for t, e in {**self._skipped, **stats.errors}.items()]
         msg = DiagnosticArray(status=[status])
@@ -179,16 +228,22 @@ class Recorder(Node):
             self.destroy_subscription(subscription)
         stats = self._writer.close()
         counts = ", ".join(f"{t}: {n}" for t, n in list(self._writer.counts.items())) or "none"
+        level, health = recording_health(stats, self._gaps.total)
         # the context may already be shut down (signal): log without /rosout
-        rclpy.logging.get_logger(f"eye_bringup.{self.get_name()}").info(f"bag {self.bag_path} closed: {stats.written} messages ({counts}); "
-                               f"{stats.dropped} dropped; writer backlog peak {stats.backlog_peak}")
+        logger = rclpy.logging.get_logger(f"eye_bringup.{self.get_name()}")
+        (logger.info if level == "OK" else logger.error)(
+            f"bag {self.bag_path} closed: {health} ({counts}); writer backlog peak {stats.backlog_peak}")
 
 
 def main(args=None) -> int:
-    """Record until Ctrl-C (SIGINT), SIGTERM or an external shutdown; the bag is then closed whole."""
+    """Record until Ctrl-C (SIGINT), SIGTERM or an external shutdown; the bag is then closed whole.
+
+    Exit code 0; 1 if the recording stopped early (writer failure, disk nearly full); 2 for bad parameters
+    or a disk already below ``disk_stop_mb`` at the start."""
     return spin_node(Recorder, name="recorder", args=args,
                      fatal_errors=(ValueError, ImportError, AttributeError, BagError),
-                     close=Recorder.close_bag)
+                     close=Recorder.close_bag, finished=lambda node: node.failed,
+                     exit_code=lambda node: node.exit_code)
 
 
 if __name__ == "__main__":

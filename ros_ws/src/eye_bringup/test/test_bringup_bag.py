@@ -173,7 +173,7 @@ def test_a_bag_whose_writer_died_after_a_flush_is_recovered_up_to_the_flush(tmp_
     assert not (tmp_path / "killed" / "metadata.yaml").exists()
     with pytest.raises(BagError, match="cannot open bag"):
         BagReader(tmp_path / "killed")
-    counts = recover(tmp_path / "killed", tmp_path / "recovered")
+    counts = recover(tmp_path / "killed", tmp_path / "recovered").counts
     assert counts == {topic: 50 for topic in messages}
     from eye_bringup import bag_cli
     assert bag_cli.main(["recover", str(tmp_path / "killed"), "--out", str(tmp_path / "again")]) == 0
@@ -203,8 +203,14 @@ def test_recovery_of_a_truncated_mcap_keeps_the_complete_chunks(tmp_path):
     writer.close()
     (mcap_file,) = (tmp_path / "killed").glob("*.mcap")
     mcap_file.write_bytes(mcap_file.read_bytes()[:(sizes[1] + sizes[2]) // 2])  # the third chunk cut mid-record
-    counts = recover(tmp_path / "killed", tmp_path / "recovered")
-    assert counts == {"/eye/motor_states": 40}
+    recovery = recover(tmp_path / "killed", tmp_path / "recovered")
+    # The two complete chunks, then the whole messages of the cut one up to the cut (it is uncompressed,
+    # so each of its records stands on its own); the cut message is reported as the truncated tail.
+    with BagReader(tmp_path / "recovered") as reader:
+        stamps = [m.timestamp_ns for m in reader.messages()]
+    assert stamps[:40] == list(range(20)) + list(range(100, 120))
+    assert 0 < len(stamps) - 40 < 20 and stamps[40:] == list(range(200, 200 + len(stamps) - 40))
+    assert recovery.corrupt == {} and recovery.skipped == {"truncated last record": 1}
 
 
 def test_queued_writer_flushes_on_its_own_period(tmp_path):
@@ -218,9 +224,162 @@ def test_queued_writer_flushes_on_its_own_period(tmp_path):
 
     def recovered() -> int:
         out = tmp_path / f"probe_{time.monotonic_ns()}"
-        return recover(live, out).get("/clock", 0)
+        return recover(live, out).counts.get("/clock", 0)
     deadline = time.monotonic() + 60
     while recovered() != 30:
         assert time.monotonic() < deadline, "the queued writer never flushed"
         time.sleep(0.05)
     queued.close()
+
+
+def _write_bag(path: Path, storage: str, stamps, topic="/eye/motor_states") -> None:
+    with BagWriter(path, storage) as writer:
+        writer.add_topic(topic, "sensor_msgs/msg/JointState", [make_qos()])
+        for k in stamps:
+            writer.write(topic, k, serialize_message(JointState(position=[float(k)])))
+            if k % 20 == 19:
+                writer.flush()  # one MCAP chunk per 20 messages
+
+
+@pytest.mark.parametrize("damage, lost", [("overwrite", [20]), ("length", [])])
+def test_recover_skips_corrupt_records_and_messages_that_do_not_decode(tmp_path, capsys, damage, lost):
+    """``overwrite``: the second chunk's head and its first message's start become 0xFF bytes (no MCAP opcode);
+    ``length``: only the second chunk's length field is garbage. Both times the first message's CDR header is too."""
+    from mcap.reader import make_reader
+
+    from eye_bringup import bag_cli
+    from eye_bringup.bag import recover
+
+    _write_bag(tmp_path / "live", "mcap", range(60))
+    (mcap_file,) = (tmp_path / "live").glob("*.mcap")
+    with open(mcap_file, "rb") as stream:
+        first, second = (c.chunk_start_offset for c in make_reader(stream).get_summary().chunk_indexes[:2])
+    data = bytearray(mcap_file.read_bytes())
+    if damage == "overwrite":
+        data[second:second + 9 + 40 + 11] = b"\xff" * 60
+    else:
+        data[second + 1:second + 9] = (2**40).to_bytes(8, "little")
+    record = first + 9 + 40  # the first chunk's records (uncompressed: an empty compression name)
+    while data[record] != 0x05:  # skip the chunk's schema and channel records
+        record += 9 + int.from_bytes(data[record + 1:record + 9], "little")
+    payload = record + 9 + 22
+    assert data[payload:payload + 2] == b"\x00\x01"
+    data[payload:payload + 2] = b"\x07\x07"  # an encapsulation header that no CDR has
+    (tmp_path / "corrupt").mkdir()
+    (tmp_path / "corrupt" / mcap_file.name).write_bytes(bytes(data))
+    recovery = recover(tmp_path / "corrupt", tmp_path / "recovered")
+    assert recovery.corrupt == {"corrupt record": 1, "message that does not decode": 1}
+    with BagReader(tmp_path / "recovered") as reader:
+        positions = [reader.deserialize(m).position[0] for m in reader.messages()]
+    assert positions == [float(k) for k in range(1, 60) if k not in lost]
+    assert bag_cli.main(["recover", str(tmp_path / "corrupt"), "--out", str(tmp_path / "again")]) == 1
+    assert "corrupt record" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("storage, suffix", [("mcap", "mcap"), ("sqlite3", "db3")])
+def test_recover_reads_every_storage_file_of_a_split_bag_in_order(tmp_path, storage, suffix):
+    from eye_bringup.bag import recover
+
+    split = tmp_path / "split"
+    split.mkdir()
+    for index in range(11):  # _10 sorts after _9, not after _1
+        _write_bag(tmp_path / f"part{index}", storage, range(10 * index, 10 * index + 10))
+        (source,) = (tmp_path / f"part{index}").glob(f"*.{suffix}")
+        source.rename(split / f"split_{index}.{suffix}")
+    recovery = recover(split, tmp_path / "recovered")
+    assert recovery.files == [f"split_{index}.{suffix}" for index in range(11)]
+    assert recovery.counts == {"/eye/motor_states": 110} and recovery.corrupt == {}
+    with BagReader(tmp_path / "recovered") as reader:
+        assert [m.timestamp_ns for m in reader.messages()] == list(range(110))
+
+
+def test_a_flush_is_durable_the_file_and_its_directory_are_fsynced(tmp_path, monkeypatch):
+    import os
+
+    synced = []
+    real_fsync = os.fsync
+
+    def fsync(descriptor):
+        synced.append(os.path.realpath(f"/proc/self/fd/{descriptor}"))
+        real_fsync(descriptor)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    writer = BagWriter(tmp_path / "bag")
+    writer.add_topic("/clock", "rosgraph_msgs/msg/Clock", [make_qos()])
+    writer.write("/clock", 1, serialize_message(Clock()))
+    writer.flush()
+    (mcap_file,) = (tmp_path / "bag").glob("*.mcap")
+    assert synced == [str(mcap_file), str(tmp_path / "bag")]
+    writer.close()
+
+
+def _queued(tmp_path, **options):
+    from eye_bringup.bag import QueuedBagWriter
+
+    reports = {"failure": [], "warning": []}
+    writer = QueuedBagWriter(lambda: BagWriter(tmp_path / "bag"), flush_period_s=0.05,
+                             on_failure=reports["failure"].append, on_warning=reports["warning"].append, **options)
+    writer.add_topic("/clock", "rosgraph_msgs/msg/Clock", [make_qos()])
+    return writer, reports
+
+
+def _put(writer, count, start=0):
+    for k in range(start, start + count):
+        writer.put("/clock", "rosgraph_msgs/msg/Clock", (), k, serialize_message(Clock()))
+
+
+def test_a_storage_failure_stops_the_writer_at_once_and_counts_every_unsaved_message(tmp_path, monkeypatch):
+    import errno
+
+    from eye_bringup.bag import McapWriter, recover
+
+    writer, reports = _queued(tmp_path)
+    _put(writer, 30)
+    deadline = time.monotonic() + 30
+    while writer.stats.durable < 30:  # flushed durably
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+
+    def disk_full(self):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(McapWriter, "close_chunk", disk_full)
+    _put(writer, 20, start=30)
+    while not writer.failed:
+        assert time.monotonic() < deadline, "the failure was not noticed"
+        time.sleep(0.01)
+    _put(writer, 5, start=50)  # after the failure: refused and counted
+    stats = writer.close()
+    assert "No space left on device" in stats.failure
+    assert stats.received == 55 and stats.durable == 30 and stats.dropped == 25
+    assert len(reports["failure"]) >= 1 and "20 of 50 messages not saved" in reports["failure"][0]
+    # What was durable is still there for recover (the metadata could not be written: close failed too).
+    assert any("eye-bag recover" in report for report in reports["failure"])
+    monkeypatch.undo()  # the disk has room again
+    assert recover(tmp_path / "bag", tmp_path / "recovered").counts == {"/clock": 30}
+
+
+def test_low_disk_space_warns_then_stops_the_bag_cleanly(tmp_path):
+    from eye_bringup.bag import BagError, DiskLimits
+
+    free = [10 << 30]
+    writer, reports = _queued(tmp_path, disk=DiskLimits(warn_bytes=5 << 30, stop_bytes=1 << 30),
+                              disk_free=lambda path: free[0])
+    _put(writer, 10)
+    free[0] = 3 << 30
+    deadline = time.monotonic() + 30
+    while not reports["warning"]:
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    assert "3072 MiB free" in reports["warning"][0] and writer.stats.low_disk
+    free[0] = 512 << 20
+    while not writer.failed:
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    _put(writer, 3, start=10)
+    stats = writer.close()
+    assert "only 512 MiB free" in stats.failure and stats.dropped == 3 and stats.durable == 10
+    with BagReader(tmp_path / "bag") as reader:  # closed cleanly: metadata written
+        assert reader.message_count == 10
+    with pytest.raises(BagError, match="only 0 MiB free"):
+        _queued(tmp_path / "full", disk_free=lambda path: 0)

@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import QuaternionStamped
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
@@ -230,11 +230,105 @@ def test_a_recorder_killed_outright_leaves_a_bag_that_recover_rebuilds(ros_node,
         states.publish(joint_state(k))
     wait_for(lambda: diagnostics.get("count /eye/motor_states") == "300", 60, "300 recorded motor states")
     probes = iter(range(10**6))
-    wait_for(lambda: recover(bag, tmp_path / f"probe{next(probes)}").get("/eye/motor_states") == 300, 60,
+    wait_for(lambda: recover(bag, tmp_path / f"probe{next(probes)}").counts.get("/eye/motor_states") == 300, 60,
              "the recorder's periodic flush to reach the disk")
     assert recorder.stop(signal.SIGKILL) == -signal.SIGKILL
     assert not (bag / "metadata.yaml").exists()
-    assert recover(bag, tmp_path / "recovered") == {"/eye/motor_states": 300}
+    assert recover(bag, tmp_path / "recovered").counts == {"/eye/motor_states": 300}
     with BagReader(tmp_path / "recovered") as reader:
         positions = [reader.deserialize(m).position[0] for m in reader.messages()]
     assert positions == pytest.approx([k * 1e-3 for k in range(300)])
+
+
+def diagnostics_status(node):
+    """The recorder's latest DiagnosticStatus (level, message and values), as a dict filled in by a subscription."""
+    latest = {}
+
+    def on_diagnostics(msg):
+        for status in msg.status:
+            if status.name == "eye_bringup: recorder":
+                latest.update(level=status.level, message=status.message,
+                              values={kv.key: kv.value for kv in status.values})
+
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
+    return latest
+
+
+def test_a_real_write_failure_reports_error_at_once_closes_and_exits_non_zero(ros_node, wait_for, tmp_path):
+    """The recorder runs under a 256 KiB file-size limit (RLIMIT_FSIZE): the first MCAP chunk of camera images
+    written to disk fails with EFBIG, a real I/O error from the kernel."""
+    import os
+    import resource
+    import subprocess
+
+    from eye_bringup.graph import resolve_executable
+
+    bag = tmp_path / "full"
+    limit = 256 << 10
+
+    def limit_file_size():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))  # CPython ignores SIGXFSZ: writes fail instead
+
+    log = open(tmp_path / "recorder.log", "w+")
+    process = subprocess.Popen([str(resolve_executable("eye_bringup", "recorder")), "--ros-args", "-p", f"output:={bag}",
+                                "-p", "topics:=[eye_camera/image_raw]", "-p", "flush_period_s:=0.2"],
+                               stdout=log, stderr=subprocess.STDOUT, preexec_fn=limit_file_size, env=os.environ.copy())
+    try:
+        status = diagnostics_status(ros_node)
+        images = ros_node.create_publisher(Image, "eye_camera/image_raw", QoSProfile(depth=10))
+        wait_for(lambda: images.get_subscription_count(), 60, "the recorder's subscription")
+        for k in range(3):
+            images.publish(camera_image(k))
+        wait_for(lambda: status.get("level") == DiagnosticStatus.ERROR, 60, "ERROR on /diagnostics")
+        assert status["message"].startswith("STOPPED: writing") and "File too large" in status["message"]
+        assert process.wait(timeout=60) == 1
+    finally:
+        if process.poll() is None:
+            process.kill()
+        log.seek(0)
+        output = log.read()
+        log.close()
+    assert "0 dropped" not in output, output
+    assert "3 of 3 messages not saved" in output, output
+
+
+def test_disk_space_thresholds_warn_and_refuse_to_start(ros_node, ros_run, wait_for, tmp_path):
+    huge = str(1 << 29)  # MiB: more than any disk has free
+    refused = ros_run("eye_bringup", "recorder", "--ros-args", "-p", f"output:={tmp_path / 'refused'}",
+                      "-p", f"disk_stop_mb:={huge}", "-p", f"disk_warn_mb:={huge}")
+    assert refused.process.wait(timeout=60) == 2
+    assert "MiB free on the disk" in refused.output()
+    status = diagnostics_status(ros_node)
+    warned = ros_run("eye_bringup", "recorder", "--ros-args", "-p", f"output:={tmp_path / 'warned'}",
+                     "-p", f"disk_warn_mb:={huge}", "-p", "topics:=[eye/motor_states]")
+    wait_for(lambda: status.get("level") == DiagnosticStatus.WARN, 60, "WARN on /diagnostics")
+    assert "disk low" in status["message"] and int(status["values"]["free_mb"]) > 0
+    assert warned.stop() == 0
+
+
+def test_messages_lost_before_the_recorder_are_counted_from_sequence_gaps(ros_node, ros_run, wait_for, tmp_path):
+    """A keep-last-1 subscription that cannot keep up with a burst loses samples; DDS does not say so, the
+    publisher's sequence numbers do: recorded + lost = published."""
+    recorder = ros_run("eye_bringup", "recorder", "--ros-args", "-p", f"output:={tmp_path / 'gaps'}",
+                       "-p", "queue_depth:=1", "-p", "topics:=[eye/motor_states]")
+    status = diagnostics_status(ros_node)
+    states = ros_node.create_publisher(JointState, "eye/motor_states", QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+    wait_for(lambda: states.get_subscription_count(), 60, "the recorder's subscription")
+    states.publish(joint_state(0))
+    wait_for(lambda: status.get("values", {}).get("count /eye/motor_states") == "1", 60, "the first message")
+    burst = 3000
+    for k in range(1, burst + 1):
+        states.publish(joint_state(k))
+    time.sleep(1.0)
+    states.publish(joint_state(burst + 1))  # a last one after the burst, which the recorder certainly takes
+
+    def settled():
+        values = status.get("values", {})
+        return int(values.get("count /eye/motor_states", 0)) + int(values.get("lost_before_recorder", 0)) == burst + 2
+    wait_for(settled, 60, "recorded + lost to add up to what was published")
+    values = status["values"]
+    print(f"burst of {burst}: recorded {values['count /eye/motor_states']}, lost {values['lost_before_recorder']}")
+    assert int(values["lost_before_recorder"]) > 0 and status["level"] == DiagnosticStatus.ERROR
+    assert values["lost /eye/motor_states"] == values["lost_before_recorder"]
+    assert recorder.stop() == 0
