@@ -332,3 +332,36 @@ def test_messages_lost_before_the_recorder_are_counted_from_sequence_gaps(ros_no
     assert int(values["lost_before_recorder"]) > 0 and status["level"] == DiagnosticStatus.ERROR
     assert values["lost /eye/motor_states"] == values["lost_before_recorder"]
     assert recorder.stop() == 0
+
+
+def test_a_recorder_killed_while_recording_loses_at_most_one_flush_period(ros_node, ros_run, wait_for, tmp_path):
+    """Motor states at 200 Hz, the recorder SIGKILLed mid-stream: `eye-bag recover` gives back every message
+    received more than one flush period (0.2 s) before the kill. (A flush is fsynced, so the same holds for a
+    power cut; the kill test can only show what reached the file, not the disk.)"""
+    from eye_bringup.bag import recover
+
+    flush_s = 0.2
+    bag = tmp_path / "killed"
+    recorder = ros_run("eye_bringup", "recorder", "--ros-args", "-p", f"output:={bag}", "-p", f"flush_period_s:={flush_s}",
+                       "-p", "topics:=[eye/motor_states]")
+    diagnostics = diagnostics_watcher(ros_node)
+    states = ros_node.create_publisher(JointState, "eye/motor_states", QoSProfile(depth=500))
+    wait_for(lambda: states.get_subscription_count(), 60, "the recorder's subscription")
+    states.publish(joint_state(0))
+    wait_for(lambda: diagnostics.get("count /eye/motor_states") == "1", 60, "the first message recorded")
+    sent_ns = []
+    start = time.monotonic()
+    for k in range(1, 601):  # 3 s at 200 Hz
+        states.publish(joint_state(k))
+        sent_ns.append(time.time_ns())
+        time.sleep(max(0.0, start + k / 200.0 - time.monotonic()))
+    killed_ns = time.time_ns()
+    assert recorder.stop(signal.SIGKILL) == -signal.SIGKILL
+    recovery = recover(bag, tmp_path / "recovered")
+    with BagReader(tmp_path / "recovered") as reader:
+        kept = {round(reader.deserialize(m).position[0] * 1e3) for m in reader.messages()}
+    must_have = [k for k, sent in enumerate(sent_ns, start=1) if sent < killed_ns - flush_s * 1e9]
+    missing = [k for k in must_have if k not in kept]
+    print(f"killed after 600 messages: {len(kept)} recovered, {600 - len(kept & set(range(1, 601)))} lost "
+          f"(flush period {flush_s} s = {int(flush_s * 200)} messages); skipped {recovery.skipped}")
+    assert missing == [] and recovery.corrupt == {}
