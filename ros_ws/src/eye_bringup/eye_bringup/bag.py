@@ -382,6 +382,20 @@ class QueuedBagWriter:
         return self.stats
 
 
+COMMAND_TOPICS = ("eye/motor_trajectory", "eye/motor_commands", "eye/target*")
+"""Topics that move the robot (``*``: any suffix, e.g. ``eye/target_gaze``), in any namespace. A bag replayed
+beside a live robot must not drive it: the player leaves them out unless they are named explicitly."""
+
+
+def is_command_topic(topic: str) -> bool:
+    """Whether ``topic`` (e.g. ``/eye/motor_commands``, ``/robot2/eye/target_gaze``) is one of :data:`COMMAND_TOPICS`."""
+    import fnmatch
+
+    name = topic.strip("/")
+    return any(fnmatch.fnmatchcase(name, pattern) or fnmatch.fnmatchcase(name, f"*/{pattern}")
+               for pattern in COMMAND_TOPICS)
+
+
 class PublicationGaps:
     """Messages lost between each topic's publisher and the recorder, from gaps in DDS publication sequence numbers.
 

@@ -12,7 +12,9 @@ Parameters (all fixed once the node runs):
   ``bag`` (string, required): bag directory.
   ``rate`` (double): playback speed factor (2.0 plays twice as fast).
   ``loop`` (bool): start over at the end.
-  ``topics`` (string[]): only these topics (absolute names as recorded); empty: all.
+  ``topics`` (string[]): only these topics (absolute names as recorded); empty: all but the command
+  topics (``eye/motor_trajectory``, ``eye/motor_commands``, ``eye/target*``, in any namespace), which
+  are played only when named here, so that a bag replayed beside a live robot cannot move it.
   ``publish_clock`` (bool), ``clock_rate_hz`` (double): simulated time.
   ``wait_for_subscribers_s`` (double): before starting, wait up to this long
   until every played topic has a subscriber (0: start at once).
@@ -32,7 +34,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 
-from eye_bringup.bag import BagError, BagReader
+from eye_bringup.bag import BagError, BagReader, is_command_topic
 from eye_bringup.topic_monitor import message_type
 from eye_bringup.ros_interop import from_bag_qos, string_array_parameter
 from eye_description.node_main import spin_node
@@ -73,7 +75,11 @@ class Player(Node):
         infos = self._reader.topics
         if unknown := chosen - set(infos):
             raise ValueError(f"topics not in the bag {path}: {sorted(unknown)} (it has {sorted(infos)})")
-        self._topics = sorted(chosen or infos)
+        held_back = sorted(t for t in infos if is_command_topic(t) and t not in chosen)
+        self._topics = sorted(chosen or (set(infos) - set(held_back)))
+        if held_back and not chosen:
+            self.get_logger().warning(f"not playing the command topics {held_back}: name them in the topics "
+                                      f"parameter to replay them (they move a live robot)")
         self._topic_publishers = {}
         for topic in self._topics:
             info = infos[topic]

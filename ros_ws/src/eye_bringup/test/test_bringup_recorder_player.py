@@ -365,3 +365,40 @@ def test_a_recorder_killed_while_recording_loses_at_most_one_flush_period(ros_no
     print(f"killed after 600 messages: {len(kept)} recovered, {600 - len(kept & set(range(1, 601)))} lost "
           f"(flush period {flush_s} s = {int(flush_s * 200)} messages); skipped {recovery.skipped}")
     assert missing == [] and recovery.corrupt == {}
+
+
+def test_the_player_never_publishes_command_topics_unless_they_are_named(ros_node, ros_run, wait_for, tmp_path):
+    """A bag with motor trajectories, motor commands and targets, replayed beside a live robot, cannot move it."""
+    from trajectory_msgs.msg import JointTrajectory
+
+    from eye_bringup.bag import is_command_topic
+
+    assert [t for t in ("/eye/motor_trajectory", "/eye/motor_commands", "/eye/target", "/eye/target_gaze",
+                        "/lab/eye/target_gaze", "/eye/motor_states", "/eye/targets_seen_by_vision_x")
+            if is_command_topic(t)] == ["/eye/motor_trajectory", "/eye/motor_commands", "/eye/target",
+                                       "/eye/target_gaze", "/lab/eye/target_gaze", "/eye/targets_seen_by_vision_x"]
+    source = tmp_path / "commands"
+    with BagWriter(source) as writer:
+        for topic, msgtype, message in (("/eye/motor_commands", "sensor_msgs/msg/JointState", joint_state(0)),
+                                        ("/eye/motor_trajectory", "trajectory_msgs/msg/JointTrajectory",
+                                         JointTrajectory(joint_names=list(MUSCLES))),
+                                        ("/eye/target", "geometry_msgs/msg/QuaternionStamped", QuaternionStamped()),
+                                        ("/eye/motor_states", "sensor_msgs/msg/JointState", joint_state(1))):
+            writer.add_topic(topic, msgtype, [make_qos()])
+            for k in range(20):
+                writer.write(topic, 1_000_000_000 + k * 10_000_000, serialize_message(message))
+    heard = {topic: ros_node.create_subscription(msgtype, topic, lambda msg, t=topic: counts.__setitem__(t, counts[t] + 1), 100)
+             for topic, msgtype in (("/eye/motor_commands", JointState), ("/eye/motor_trajectory", JointTrajectory),
+                                    ("/eye/target", QuaternionStamped), ("/eye/motor_states", JointState))}
+    counts = dict.fromkeys(heard, 0)
+    player = ros_run("eye_bringup", "player", "--ros-args", "-p", f"bag:={source}", "-p", "wait_for_subscribers_s:=5.0")
+    wait_for(lambda: player.process.poll() is not None, 120, "the player to finish")
+    assert "playback finished: 20 messages published" in player.output()
+    assert "not playing the command topics ['/eye/motor_commands', '/eye/motor_trajectory', '/eye/target']" in player.output()
+    wait_for(lambda: counts["/eye/motor_states"] == 20, 30, "the motor states")
+    assert counts == {"/eye/motor_commands": 0, "/eye/motor_trajectory": 0, "/eye/target": 0, "/eye/motor_states": 20}
+    named = ros_run("eye_bringup", "player", "--ros-args", "-p", f"bag:={source}", "-p", "wait_for_subscribers_s:=30.0",
+                    "-p", "topics:=[/eye/motor_commands]")
+    wait_for(lambda: named.process.poll() is not None, 120, "the second player to finish")
+    wait_for(lambda: counts["/eye/motor_commands"] == 20, 30, "the named command topic")
+    assert counts["/eye/motor_trajectory"] == 0 and counts["/eye/target"] == 0
