@@ -14,8 +14,9 @@ A **profile** (YAML, shipped ones in ``eye_bringup/profiles/``) lists nodes::
         namespace: ""              # optional
         parameters: {port: fake}   # written to a --params-file under /** (any node name)
         remappings: {eye_camera/image_raw: /camera/image_raw}   # optional
-        respawn: true              # restart after an unexpected exit (optional)
+        respawn: true              # restart after a crash (optional): never after a clean exit (code 0)
         respawn_delay_s: 1.0
+        respawn_max_per_minute: 3  # then give up, loudly
       - name: fake_bus             # a plain program (not a ROS node): no --ros-args
         package: eye_dynamixel_driver
         executable: eye-bus
@@ -83,6 +84,7 @@ class NodeSpec:
     remappings: dict = dataclasses.field(default_factory=dict)
     respawn: bool = False
     respawn_delay_s: float = 1.0
+    respawn_max_per_minute: int = 3
     arguments: tuple = ()
     ros_args: bool = True
     announces: str = ""
@@ -94,6 +96,27 @@ class NodeSpec:
 
 
 _VARIABLE = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
+
+RESPAWN_WINDOW_S = 60.0
+
+
+def respawn_decision(name: str, returncode: int, respawns_s: Sequence[float], now_s: float,
+                     max_per_minute: int) -> tuple[bool, str]:
+    """Whether a node with ``respawn`` set is started again after it exited with ``returncode``, and why.
+
+    The one respawn policy of the graph runner and the launch files: only after a crash (a non-zero exit
+    code or a signal, e.g. a segfault or the OOM killer's SIGKILL), never after a clean stop (exit 0: the
+    nodes exit 0 on SIGINT and SIGTERM, so an operator's stop is final); at most ``max_per_minute``
+    respawns within any :data:`RESPAWN_WINDOW_S` (``respawns_s``: the times of the earlier ones), then give up.
+    """
+    how = f"signal {signal.Signals(-returncode).name}" if returncode < 0 else f"code {returncode}"
+    if returncode == 0:
+        return False, f"{name} exited cleanly (code 0): not respawned"
+    recent = [t for t in respawns_s if now_s - t < RESPAWN_WINDOW_S]
+    if len(recent) >= max_per_minute:
+        return False, (f"GIVING UP on {name}: it crashed ({how}) after {len(recent)} respawns within "
+                       f"{RESPAWN_WINDOW_S:g} s; not respawning it again (fix the cause, then restart the graph)")
+    return True, f"{name} crashed ({how}); respawn {len(recent) + 1} of at most {max_per_minute} a minute"
 
 
 def substitute(value, variables: dict[str, str], where: str):
@@ -111,6 +134,44 @@ def substitute(value, variables: dict[str, str], where: str):
     return value
 
 
+DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "OFF", "SYSTEM_DEFAULT")
+
+
+@dataclasses.dataclass(frozen=True)
+class NetworkSpec:
+    """Who the graph's DDS participants may find: the ``network`` section of a profile.
+
+    ``domain_id`` (``ROS_DOMAIN_ID``): the profile's; a ``ROS_DOMAIN_ID`` already in the environment wins
+    (a lab's or a test session's choice), ``eye-graph --domain-id`` over both. ``discovery_range``
+    (``ROS_AUTOMATIC_DISCOVERY_RANGE``): ``LOCALHOST`` by default, so that nothing off this machine can see
+    or command the robot; ``SUBNET`` is the explicit opt-in for a second PC (vision on another machine),
+    with ``static_peers`` (``ROS_STATIC_PEERS``, addresses) where multicast does not reach it. This DDS
+    build has no security plugins (README): the network it is opened to must be trusted.
+    """
+
+    domain_id: int = 0
+    discovery_range: str = "LOCALHOST"
+    static_peers: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.domain_id <= 232:
+            raise GraphError(f"network.domain_id: {self.domain_id} is outside 0..232")
+        if self.discovery_range not in DISCOVERY_RANGES:
+            raise GraphError(f"network.discovery_range: {self.discovery_range!r} is not one of {list(DISCOVERY_RANGES)}")
+
+    def environment(self, base: dict[str, str] | None = None, domain_id: int | None = None) -> dict[str, str]:
+        """The variables every node of the graph gets (``base``: the environment whose ROS_DOMAIN_ID wins over
+        the profile's; ``domain_id``: an explicit choice, which wins over both)."""
+        base = os.environ if base is None else base
+        if domain_id is not None:
+            NetworkSpec(domain_id=domain_id)  # checks the range
+        chosen = str(domain_id) if domain_id is not None else base.get("ROS_DOMAIN_ID") or str(self.domain_id)
+        env = {"ROS_DOMAIN_ID": chosen,
+               "ROS_AUTOMATIC_DISCOVERY_RANGE": self.discovery_range}
+        env["ROS_STATIC_PEERS"] = ";".join(self.static_peers)
+        return env
+
+
 @dataclasses.dataclass(frozen=True)
 class Profile:
     name: str
@@ -119,6 +180,7 @@ class Profile:
     use_sim_time: bool = False
     description: str = ""
     clock_node: str = ""
+    network: NetworkSpec = NetworkSpec()
 
     def node(self, name: str) -> NodeSpec:
         for spec in self.nodes:
@@ -150,6 +212,10 @@ class Profile:
         kept = {n.name for n in nodes}
         return dataclasses.replace(self, nodes=nodes, shutdown_order=tuple(n for n in self.shutdown_order if n in kept),
                                    clock_node=self.clock_node if self.clock_node in kept else "")
+
+    def with_network(self, **changes) -> Profile:
+        """This profile with ``network`` fields changed (``domain_id``, ``discovery_range``, ``static_peers``)."""
+        return dataclasses.replace(self, network=dataclasses.replace(self.network, **changes))
 
     def with_parameter(self, node: str, name: str, value) -> Profile:
         spec = self.node(node)
@@ -191,12 +257,15 @@ def parse_profile(document: dict, source: str = "profile") -> Profile:
                         remappings={str(k): str(v) for k, v in remappings.items()},
                         respawn=_field(raw, "respawn", bool, where, False),
                         respawn_delay_s=_field(raw, "respawn_delay_s", float, where, 1.0),
+                        respawn_max_per_minute=_field(raw, "respawn_max_per_minute", int, where, 3),
                         arguments=tuple(str(a) for a in _field(raw, "arguments", list, where, [])),
                         ros_args=_field(raw, "ros_args", bool, where, True),
                         announces=_field(raw, "announces", str, where, ""),
                         ready_timeout_s=_field(raw, "ready_timeout_s", float, where, 30.0))
         if spec.respawn_delay_s < 0:
             raise GraphError(f"{where}.respawn_delay_s: must be >= 0")
+        if spec.respawn_max_per_minute < 1:
+            raise GraphError(f"{where}.respawn_max_per_minute: must be >= 1")
         if not spec.ros_args and (spec.parameters or spec.remappings or spec.namespace):
             raise GraphError(f"{where}: a program without ros_args takes no parameters, remappings or namespace")
         if spec.announces and spec.respawn:
@@ -214,9 +283,17 @@ def parse_profile(document: dict, source: str = "profile") -> Profile:
     clock_node = _field(document, "clock_node", str, source, "")
     if clock_node and clock_node not in names:
         raise GraphError(f"{source}.clock_node: unknown node {clock_node!r}")
+    raw_network = _field(document, "network", dict, source, {})
+    if unknown := set(raw_network) - {f.name for f in dataclasses.fields(NetworkSpec)}:
+        raise GraphError(f"{source}.network: unknown keys {sorted(unknown)}")
+    network = NetworkSpec(domain_id=_field(raw_network, "domain_id", int, f"{source}.network", 0),
+                          discovery_range=_field(raw_network, "discovery_range", str, f"{source}.network", "LOCALHOST"),
+                          static_peers=tuple(str(p) for p in _field(raw_network, "static_peers", list,
+                                                                     f"{source}.network", [])))
     return Profile(name=name, nodes=tuple(nodes), shutdown_order=tuple(order),
                    use_sim_time=_field(document, "use_sim_time", bool, source, False),
-                   description=_field(document, "description", str, source, ""), clock_node=clock_node)
+                   description=_field(document, "description", str, source, ""), clock_node=clock_node,
+                   network=network)
 
 
 def shipped_profiles() -> list[str]:
@@ -287,17 +364,20 @@ class NodeOutcome:
     stopped_by: str | None = None
     restarts: int = 0
     crashes: list[int] = dataclasses.field(default_factory=list)
+    respawn_times_s: list[float] = dataclasses.field(default_factory=list)
+    gave_up: bool = False
 
 
 class _Running:
-    def __init__(self, spec: NodeSpec, command: list[str], sink: Callable[[str], None], log_dir: Path | None):
+    def __init__(self, spec: NodeSpec, command: list[str], sink: Callable[[str], None], log_dir: Path | None,
+                 environment: dict[str, str]):
         self.spec = spec
         self.command = command
         self._sink = sink
         self._log = open(log_dir / f"{spec.name}.log", "a") if log_dir else None
         self.process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                         stdin=subprocess.DEVNULL, start_new_session=True,
-                                        env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                                        env={**os.environ, **environment, "PYTHONUNBUFFERED": "1"})
         self.first_line: str | None = None
         self.first_line_ready = threading.Event()
         self._reader = threading.Thread(target=self._stream, name=f"log-{spec.name}", daemon=True)
@@ -325,7 +405,8 @@ class GraphRunner:
     """Runs a :class:`Profile`: start all, watch (report exits, respawn), stop in order (module doc)."""
 
     def __init__(self, profile: Profile, *, sink: Callable[[str], None] | None = None,
-                 log_dir: str | Path | None = None, sigint_timeout_s: float = 10.0, sigterm_timeout_s: float = 5.0):
+                 log_dir: str | Path | None = None, sigint_timeout_s: float = 10.0, sigterm_timeout_s: float = 5.0,
+                 domain_id: int | None = None):
         self.profile = profile
         self._sink_lock = threading.Lock()
         self._sink = sink or self._print
@@ -340,6 +421,8 @@ class GraphRunner:
         #: values announced by nodes (``announces``), substituted into later nodes' ``${name}``
         self.variables: dict[str, str] = {}
         self.commands = {spec.name: node_command(spec, self._write_params(spec)) for spec in profile.nodes}
+        #: the DDS environment of every node (:class:`NetworkSpec`)
+        self.environment = profile.network.environment(domain_id=domain_id)
 
     def _print(self, line: str, stream: TextIO | None = None) -> None:
         with self._sink_lock:
@@ -359,7 +442,10 @@ class GraphRunner:
         """Start every node, in profile order."""
         if self.log_dir:
             self.log_dir.mkdir(parents=True, exist_ok=True)
-        self.log(f"profile {self.profile.name}: starting {len(self.profile.nodes)} nodes")
+        env = self.environment
+        self.log(f"profile {self.profile.name}: starting {len(self.profile.nodes)} nodes on ROS_DOMAIN_ID "
+                 f"{env['ROS_DOMAIN_ID']}, discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}"
+                 + (f", static peers {env['ROS_STATIC_PEERS']}" if env["ROS_STATIC_PEERS"] else ""))
         for spec in self.profile.nodes:
             self._start(spec)
 
@@ -367,7 +453,8 @@ class GraphRunner:
         if spec.references():
             self.commands[spec.name] = substitute(node_command(spec, self._write_params(spec)), self.variables,
                                                   f"node {spec.name}")
-        node = self.running[spec.name] = _Running(spec, self.commands[spec.name], self._sink, self.log_dir)
+        node = self.running[spec.name] = _Running(spec, self.commands[spec.name], self._sink, self.log_dir,
+                                                  self.environment)
         self.log(f"started {spec.name} ({spec.package}/{spec.executable}, pid {node.process.pid})")
         if spec.announces:
             if not node.first_line_ready.wait(spec.ready_timeout_s) or not node.first_line:
@@ -391,9 +478,15 @@ class GraphRunner:
             if code != 0:
                 outcome.crashes.append(code)
             if node.spec.respawn and not self.stop_requested.is_set():
-                self._respawn_at[name] = now + node.spec.respawn_delay_s
-                self.log(f"{name} exited ({how}); the other nodes keep running; respawning in "
-                         f"{node.spec.respawn_delay_s:g} s")
+                again, why = respawn_decision(name, code, outcome.respawn_times_s, now, node.spec.respawn_max_per_minute)
+                if again:
+                    self._respawn_at[name] = now + node.spec.respawn_delay_s
+                    outcome.respawn_times_s.append(now)
+                    self.log(f"{name} exited ({how}); the other nodes keep running; respawning in "
+                             f"{node.spec.respawn_delay_s:g} s")
+                else:
+                    outcome.gave_up = code != 0
+                    self.log(f"{name} exited ({how}); the other nodes keep running; {why}")
             else:
                 self.log(f"{name} exited ({how}); the other nodes keep running")
         for name, when in list(self._respawn_at.items()):

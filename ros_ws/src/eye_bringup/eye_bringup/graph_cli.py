@@ -28,6 +28,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                         help="override a parameter (VALUE parsed as YAML), repeatable")
     parser.add_argument("--sim-time", action="store_true", help="run every node with use_sim_time (/clock)")
+    parser.add_argument("--domain-id", type=int, default=None, metavar="ID",
+                        help="ROS_DOMAIN_ID of every node (default: the environment's, else the profile's)")
+    parser.add_argument("--discovery-range", choices=["LOCALHOST", "SUBNET"], default=None,
+                        help="ROS_AUTOMATIC_DISCOVERY_RANGE (default: the profile's, LOCALHOST); SUBNET is the "
+                             "opt-in for nodes on a second PC (README: the network must be trusted)")
+    parser.add_argument("--static-peer", action="append", default=None, metavar="ADDRESS",
+                        help="ROS_STATIC_PEERS entry (the other PC's address), repeatable")
     parser.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
     parser.add_argument("--log-dir", default=None, help="also write each node's log to DIR/<node>.log")
     parser.add_argument("--sigint-timeout", type=float, default=10.0, metavar="S",
@@ -49,6 +56,10 @@ def configured_profile(args):
         profile = profile.with_parameter(node, name, yaml.safe_load(value))
     if args.sim_time:
         profile = dataclasses.replace(profile, use_sim_time=True)
+    if args.discovery_range is not None:
+        profile = profile.with_network(discovery_range=args.discovery_range)
+    if args.static_peer is not None:
+        profile = profile.with_network(static_peers=tuple(args.static_peer))
     return profile
 
 
@@ -57,14 +68,14 @@ def main(argv=None) -> int:
     try:
         profile = configured_profile(args)
         runner = GraphRunner(profile, log_dir=args.log_dir, sigint_timeout_s=args.sigint_timeout,
-                             sigterm_timeout_s=args.sigterm_timeout,
+                             sigterm_timeout_s=args.sigterm_timeout, domain_id=args.domain_id,
                              sink=(lambda line: print(line, file=sys.stderr, flush=True)) if args.json else None)
     except GraphError as exc:
         print(f"eye-graph: {exc}", file=sys.stderr)
         return 2
     if args.dry_run:
         if args.json:
-            print(json.dumps({"profile": profile.name, "commands": runner.commands,
+            print(json.dumps({"profile": profile.name, "commands": runner.commands, "environment": runner.environment,
                               "parameters": {n.name: profile.node_parameters(n) for n in profile.nodes if n.ros_args},
                               "stop_sequence": profile.stop_sequence()}))
         else:

@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from importlib import metadata
 from pathlib import Path
 
@@ -260,3 +261,58 @@ def test_cli_stops_the_graph_on_sigint_with_exit_code_zero(tmp_path, wait_for, r
     assert "playing " in text and "[player] " in text
     with BagReader(tmp_path / "copy") as bag:
         assert bag.topics["/eye/motor_states"].count > 0
+
+
+def test_respawn_follows_a_crash_never_a_clean_exit_and_gives_up_after_n_a_minute():
+    from eye_bringup.graph import respawn_decision
+
+    assert respawn_decision("driver", 0, [], 100.0, 3) == (False, "driver exited cleanly (code 0): not respawned")
+    assert respawn_decision("driver", -signal.SIGKILL, [], 100.0, 3)[0]
+    assert respawn_decision("driver", 1, [50.0, 60.0], 100.0, 3)[0]
+    again, why = respawn_decision("driver", 1, [50.0, 60.0, 70.0], 100.0, 3)
+    assert not again and why.startswith("GIVING UP on driver: it crashed (code 1) after 3 respawns within 60 s")
+    assert respawn_decision("driver", 1, [10.0, 60.0, 70.0], 100.0, 3)[0]  # the first one is a minute old
+
+    def program(name, arguments):  # plain programs that end at once: eye-bag --help exits 0, info of no bag 1
+        return {"name": name, "package": "eye_bringup", "executable": "eye-bag", "arguments": arguments,
+                "ros_args": False, "respawn": True, "respawn_delay_s": 0.0, "respawn_max_per_minute": 2}
+
+    profile = parse_profile({"profile": "respawn", "nodes": [program("clean", ["--help"]),
+                                                             program("crashing", ["info", "/no/such/bag"])]})
+    sink = Lines()
+    runner = GraphRunner(profile, sink=sink)
+    runner.start()
+    try:
+        deadline = time.monotonic() + 60
+        while runner.running and time.monotonic() < deadline:
+            runner.poll()
+            time.sleep(0.02)
+    finally:
+        outcomes = runner.stop()
+    assert outcomes["clean"].restarts == 0 and not outcomes["clean"].gave_up
+    assert outcomes["crashing"].restarts == 2 and outcomes["crashing"].crashes == [1, 1, 1]
+    assert outcomes["crashing"].gave_up
+    assert any("GIVING UP on crashing" in line for line in sink.lines)
+    assert "[eye-graph] clean exited (code 0); the other nodes keep running; clean exited cleanly (code 0): not " \
+           "respawned" in sink.lines
+
+
+def test_the_graph_runs_on_localhost_and_the_profile_domain_unless_told_otherwise(capsys):
+    from eye_bringup import graph_cli
+    from eye_bringup.graph import NetworkSpec
+
+    for name in shipped_profiles():
+        assert load_profile(name).network.discovery_range == "LOCALHOST", name
+    network = NetworkSpec(domain_id=17)
+    assert network.environment({}) == {"ROS_DOMAIN_ID": "17", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+                                       "ROS_STATIC_PEERS": ""}
+    assert network.environment({"ROS_DOMAIN_ID": "5"})["ROS_DOMAIN_ID"] == "5"
+    assert network.environment({"ROS_DOMAIN_ID": "5"}, domain_id=9)["ROS_DOMAIN_ID"] == "9"
+    with pytest.raises(GraphError, match="outside 0..232"):
+        network.environment({}, domain_id=300)
+    with pytest.raises(GraphError, match="discovery_range"):
+        parse_profile({"profile": "p", "nodes": [], "network": {"discovery_range": "EVERYWHERE"}})
+    assert graph_cli.main(["sim", "--dry-run", "--json", "--domain-id", "42", "--discovery-range", "SUBNET",
+                           "--static-peer", "10.0.0.2"]) == 0
+    assert json.loads(capsys.readouterr().out)["environment"] == {
+        "ROS_DOMAIN_ID": "42", "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "ROS_STATIC_PEERS": "10.0.0.2"}

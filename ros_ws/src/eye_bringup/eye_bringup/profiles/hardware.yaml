@@ -6,6 +6,13 @@ profile: hardware
 description: real XM430 bus and camera, plant sim as digital twin
 use_sim_time: false
 shutdown_order: [dynamixel_driver, saccade_planner]
+# DDS: this machine only, on the profile's domain (a ROS_DOMAIN_ID in the environment wins, and
+# eye-graph --domain-id over both). Vision on a second PC is an explicit opt-in: discovery_range SUBNET
+# (eye-graph --discovery-range SUBNET [--static-peer ADDRESS]) on both machines, on a trusted network:
+# this DDS build has no security plugins (README, "The network").
+network:
+  domain_id: 0
+  discovery_range: LOCALHOST
 nodes:
   - name: recorder
     package: eye_bringup
@@ -18,8 +25,9 @@ nodes:
     executable: dynamixel_driver
     parameters:
       port: /dev/ttyUSB0
-    respawn: true
+    respawn: true              # after a crash only, never after a clean stop
     respawn_delay_s: 2.0
+    respawn_max_per_minute: 3  # then eye-graph gives up, loudly
   - name: plant_twin
     package: eye_plant_sim
     executable: plant_sim

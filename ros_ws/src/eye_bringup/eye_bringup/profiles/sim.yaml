@@ -10,6 +10,13 @@ clock_node: plant_sim
 # Stopped first, in this order (torque off before anything else); then the rest, last started first,
 # so the recorder (started first) stops last and records the whole shutdown.
 shutdown_order: [dynamixel_driver, saccade_planner]
+# DDS: this machine only, on the profile's domain (a ROS_DOMAIN_ID in the environment wins, and
+# eye-graph --domain-id over both). Vision on a second PC is an explicit opt-in: discovery_range SUBNET
+# (eye-graph --discovery-range SUBNET [--static-peer ADDRESS]) on both machines, on a trusted network:
+# this DDS build has no security plugins (README, "The network").
+network:
+  domain_id: 0
+  discovery_range: LOCALHOST
 nodes:
   - name: recorder
     package: eye_bringup

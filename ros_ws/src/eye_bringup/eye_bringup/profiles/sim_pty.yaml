@@ -9,6 +9,13 @@ description: simulator with the fake bus on a pty, so the bus survives a driver 
 use_sim_time: false
 clock_node: plant_sim
 shutdown_order: [dynamixel_driver, saccade_planner]
+# DDS: this machine only, on the profile's domain (a ROS_DOMAIN_ID in the environment wins, and
+# eye-graph --domain-id over both). Vision on a second PC is an explicit opt-in: discovery_range SUBNET
+# (eye-graph --discovery-range SUBNET [--static-peer ADDRESS]) on both machines, on a trusted network:
+# this DDS build has no security plugins (README, "The network").
+network:
+  domain_id: 0
+  discovery_range: LOCALHOST
 nodes:
   - name: fake_bus
     package: eye_dynamixel_driver
@@ -31,8 +38,9 @@ nodes:
     parameters:
       port: ${bus_port}
       baud: 1000000
-    respawn: true
+    respawn: true              # after a crash only, never after a clean stop
     respawn_delay_s: 1.0
+    respawn_max_per_minute: 3
   - name: torsion_estimator
     package: eye_vision
     executable: torsion_estimator
