@@ -69,6 +69,7 @@ class CableSpec:
     pretension_n: float
     min_tension_n: float
     max_tension_n: float
+    breaking_tension_n: float
 
 
 @dataclass(frozen=True)
@@ -127,6 +128,25 @@ class MotorSpec:
 
 
 @dataclass(frozen=True)
+class SafetySettings:
+    """The firmware settings the robot's motors must hold (checked by the driver at bring-up), SI.
+
+    ``operating_mode`` is the control table's Operating Mode (11); ``shutdown`` the Shutdown (63) bit mask;
+    ``position_d_gain`` a register value; the others in SI (the driver converts them to register units).
+    """
+
+    operating_mode: int
+    current_limit_a: float
+    position_d_gain: int
+    pwm_limit: int
+    velocity_limit_rad_s: float
+    temperature_limit_c: int
+    shutdown: int
+    position_limit_min_rad: float
+    position_limit_max_rad: float
+
+
+@dataclass(frozen=True)
 class NoriEye:
     """Paper 000's two-tendon eye: eye points E1–E4 (eye frame) and head points C1–C4 (head frame), m.
 
@@ -149,6 +169,7 @@ class EyeDescription:
     cables: CableSpec
     motor: MotorSpec
     nori: NoriEye
+    safety: SafetySettings | None = None
     primary_direction: np.ndarray = field(default_factory=lambda: _frozen(np.array([1.0, 0.0, 0.0])))
     camera: object = None
     panel: object = None
@@ -217,9 +238,12 @@ def load_cables(fields: Fields) -> CableSpec:
         pretension_n=c.number("pretension", "N", 0.0, 1e3, low_inclusive=False),
         min_tension_n=c.number("min_tension", "N", 0.0, 1e3),
         max_tension_n=c.number("max_tension", "N", 0.0, 1e3, low_inclusive=False),
+        breaking_tension_n=c.number("breaking_tension", "N", 0.0, 1e4, low_inclusive=False),
     )
     if not spec.min_tension_n < spec.pretension_n < spec.max_tension_n:
         raise DescriptionError(f"{c.path}.pretension", "must lie strictly between min_tension and max_tension")
+    if not spec.max_tension_n < spec.breaking_tension_n:
+        raise DescriptionError(f"{c.path}.breaking_tension", "must exceed max_tension")
     return spec
 
 
@@ -260,6 +284,25 @@ def load_motor(fields: Fields) -> MotorSpec:
     return spec
 
 
+def load_safety(fields: Fields, motor: MotorSpec) -> SafetySettings:
+    f = fields.sub("safety_settings")
+    spec = SafetySettings(
+        operating_mode=int(f.number("operating_mode", "1", 0, 16)),
+        current_limit_a=f.number("current_limit", "A", 0.0, motor.current_limit_a, low_inclusive=False),
+        position_d_gain=int(f.number("position_d_gain", "1", 0, 16383)),
+        pwm_limit=int(f.number("pwm_limit", "1", 1, 885)),
+        velocity_limit_rad_s=f.number("velocity_limit", "rad/s", 0.0, motor.velocity_limit_rad_s * 1.0001,
+                                      low_inclusive=False),
+        temperature_limit_c=int(f.number("temperature_limit", "degC", 0, 100)),
+        shutdown=int(f.number("shutdown", "1", 0, 255)),
+        position_limit_min_rad=f.number("position_limit_min", "rad", motor.position_limit_min_rad, 0.0),
+        position_limit_max_rad=f.number("position_limit_max", "rad", 0.0, motor.position_limit_max_rad),
+    )
+    if spec.operating_mode not in (0, 1, 3, 4, 5, 16):
+        raise DescriptionError(f"{f.path}.operating_mode", "must be an XM430 Operating Mode (0, 1, 3, 4, 5, 16)")
+    return spec
+
+
 def load_nori(fields: Fields) -> NoriEye:
     n = fields.sub("nori_eye")
     radius = n.number("radius", "m", 0.0, 1.0, low_inclusive=False)
@@ -289,12 +332,14 @@ def load_description(path: str | Path | None = None, *, motors_path: str | Path 
     motor_fields = Fields.from_file(motors_path or _config_path("motors.yaml"))
     nori_fields = Fields.from_file(nori_path or _config_path("nori_eye.yaml"))
     eyeball = load_eyeball(eye_fields)
+    motor = load_motor(motor_fields)
     description = dict(
         eyeball=eyeball,
         muscles=load_muscles(eye_fields, eyeball.radius_m),
         cables=load_cables(eye_fields),
-        motor=load_motor(motor_fields),
+        motor=motor,
         nori=load_nori(nori_fields),
+        safety=load_safety(motor_fields, motor) if "safety_settings" in motor_fields.keys() else None,
         primary_direction=load_primary_direction(eye_fields),
     )
     provenance: dict[str, Provenance] = {}

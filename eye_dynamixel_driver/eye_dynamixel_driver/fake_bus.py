@@ -22,6 +22,7 @@ in-process use; :mod:`pty_bridge` serves it on a pseudo-terminal.
 from __future__ import annotations
 
 import collections
+import errno
 import math
 import random
 import time
@@ -325,6 +326,7 @@ class FakeBus:
             profile_velocity_rad_s=units.velocity_to_rad_s(column("profile_velocity")),
             profile_acceleration_rad_s2=units.acceleration_to_rad_s2(column("profile_acceleration")),
             current_limit_a=units.current_to_a(column("current_limit")),
+            position_d_gain=column("position_d_gain"),
         )
 
     def _store_present(self) -> None:
@@ -631,14 +633,29 @@ class FakePortHandler(dynamixel_sdk.PortHandler):
     """A ``dynamixel_sdk.PortHandler`` wired to a :class:`FakeBus` instead of a serial port.
 
     The SDK's PacketHandler and group reads/writes use it unchanged, timeouts included (they
-    assume the SDK's ``LATENCY_TIMER``, as on a real port).
+    assume the SDK's ``LATENCY_TIMER``, as on a real port). :meth:`unplug` makes it behave as a
+    USB adapter pulled out mid-run: every read and write raises ``OSError`` (``EIO``, what pyserial
+    raises as ``SerialException``) and opening it fails, until :meth:`replug`. The motors behind it
+    keep running (and their bus watchdogs keep counting).
     """
 
     def __init__(self, bus: FakeBus, port_name: str = "fake"):
         super().__init__(port_name)
         self.bus = bus
+        self.unplugged = False
+
+    def unplug(self) -> None:
+        self.unplugged = True
+
+    def replug(self) -> None:
+        self.unplugged = False
+
+    def _check_plugged(self) -> None:
+        if self.unplugged:
+            raise OSError(errno.EIO, f"{self.port_name}: device disconnected (fake bus unplugged)")
 
     def setupPort(self, cflag_baud):
+        self._check_plugged()
         self.is_open = True
         self.tx_time_per_byte = (1000.0 / self.baudrate) * BITS_PER_BYTE
         self.bus.clear_input()
@@ -648,14 +665,17 @@ class FakePortHandler(dynamixel_sdk.PortHandler):
         self.is_open = False
 
     def clearPort(self):
+        self._check_plugged()
         self.bus.clear_input()
 
     def getBytesAvailable(self):
+        self._check_plugged()
         return self.bus.available()
 
     def readPort(self, length):
         """Like a blocking serial read: wait (sleeping, not spinning) for bytes already on their way,
         but never past the SDK's packet timeout, so a late reply is still late."""
+        self._check_plugged()
         ready = self.bus.ready_time(length)
         if ready is not None:
             timeout_left_s = (self.packet_timeout - self.getTimeSinceStart()) / 1e3
@@ -665,4 +685,5 @@ class FakePortHandler(dynamixel_sdk.PortHandler):
         return self.bus.read(length)
 
     def writePort(self, packet):
+        self._check_plugged()
         return self.bus.write(bytes(packet))

@@ -5,6 +5,12 @@ with pyserial, ``dynamixel_sdk.PortHandler`` or the ROBOTIS examples. The
 server holds the slave open itself, so clients may come and go. It wakes at
 least every millisecond to step the motors and the bus watchdogs, and when
 wire timing is on, writes each byte no earlier than it reaches the host.
+
+:attr:`PtyBridge.link` is a stable symlink to the current pty, like the
+``/dev/serial/by-id/...`` link of a USB adapter. :meth:`PtyBridge.unplug`
+pulls the adapter out: the pty is closed, so a client's reads and writes fail
+with ``EIO`` (pyserial: ``SerialException``), while the motors run on;
+:meth:`PtyBridge.replug` plugs it back as a new pty behind the same link.
 """
 
 from __future__ import annotations
@@ -12,6 +18,7 @@ from __future__ import annotations
 import errno
 import os
 import select
+import tempfile
 import threading
 import time
 import tty
@@ -27,12 +34,42 @@ class PtyBridge:
 
     def __init__(self, bus: FakeBus):
         self.bus = bus
+        self._link_dir = tempfile.TemporaryDirectory(prefix="eye-bus-")
+        self.link = os.path.join(self._link_dir.name, "ttyDXL")
+        self._lock = threading.Lock()
+        self._open_pty()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def _open_pty(self) -> None:
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
         os.set_blocking(self._master, False)
         self.path = os.ttyname(self._slave)
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        staged = self.link + ".new"
+        os.symlink(self.path, staged)
+        os.replace(staged, self.link)
+        self.unplugged = False
+
+    def unplug(self) -> None:
+        """The adapter is pulled out: the pty goes away (clients get EIO); the motors and watchdogs run on."""
+        with self._lock:
+            if not self.unplugged:
+                self.unplugged = True
+                self._close_fds()
+
+    def replug(self) -> None:
+        """Plugged back in: a new pty behind the same :attr:`link`."""
+        with self._lock:
+            if self.unplugged:
+                self._open_pty()
+
+    def _close_fds(self) -> None:
+        for fd in (self._master, self._slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
 
     def serve(self, duration_s: float | None = None) -> None:
         """Relay bytes until :meth:`stop` (or ``duration_s``).
@@ -45,32 +82,45 @@ class PtyBridge:
         that sleeps, which the scheduler wakes promptly when a packet comes.
         """
         end = None if duration_s is None else time.monotonic() + duration_s
-        bus, master = self.bus, self._master
+        bus = self.bus
         bus.step_on_io = False
         rest_until = 0.0
         while not self._stop.is_set() and (end is None or time.monotonic() < end):
-            now = time.monotonic()
-            timeout = IDLE_TICK_S if now >= rest_until else rest_until - now
-            next_out = bus.next_output_time()
-            if next_out is not None:
-                timeout = min(timeout, max(0.0, next_out - bus.clock()))
-            readable, _, _ = select.select([master], [], [], timeout)
-            if readable:
-                try:
-                    data = os.read(master, 4096)
-                except OSError as error:
-                    if error.errno not in (errno.EAGAIN, errno.EIO):
-                        raise
-                    data = b""
-                if data:
-                    bus.write(data)
-            self._flush()
-            if time.monotonic() >= rest_until:
-                started = time.monotonic()
+            if self.unplugged:
+                time.sleep(IDLE_TICK_S)
                 bus.advance(max_advance_s=CONTROL_PERIOD_S)
-                finished = time.monotonic()
-                rest_until = finished + (finished - started) * (1.0 / MAX_MOTOR_DUTY - 1.0)
-                self._flush()
+                continue
+            with self._lock:
+                if self.unplugged:
+                    continue
+                rest_until = self._serve_once(bus, rest_until)
+
+    def _serve_once(self, bus: FakeBus, rest_until: float) -> float:
+        """Relay what the host sent and what the bus answers; step the motors when their rest is over."""
+        master = self._master
+        now = time.monotonic()
+        timeout = IDLE_TICK_S if now >= rest_until else rest_until - now
+        next_out = bus.next_output_time()
+        if next_out is not None:
+            timeout = min(timeout, max(0.0, next_out - bus.clock()))
+        readable, _, _ = select.select([master], [], [], timeout)
+        if readable:
+            try:
+                data = os.read(master, 4096)
+            except OSError as error:
+                if error.errno not in (errno.EAGAIN, errno.EIO):
+                    raise
+                data = b""
+            if data:
+                bus.write(data)
+        self._flush()
+        if time.monotonic() >= rest_until:
+            started = time.monotonic()
+            bus.advance(max_advance_s=CONTROL_PERIOD_S)
+            finished = time.monotonic()
+            rest_until = finished + (finished - started) * (1.0 / MAX_MOTOR_DUTY - 1.0)
+            self._flush()
+        return rest_until
 
     def _flush(self) -> None:
         out = self.bus.read(4096)
@@ -93,11 +143,9 @@ class PtyBridge:
 
     def close(self) -> None:
         self.stop()
-        for fd in (self._master, self._slave):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
+        if not self.unplugged:
+            self._close_fds()
+        self._link_dir.cleanup()
 
     def __enter__(self) -> "PtyBridge":
         return self

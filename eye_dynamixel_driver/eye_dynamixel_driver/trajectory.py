@@ -21,6 +21,12 @@ class PlanError(ValueError):
     """A plan that cannot be executed as given."""
 
 
+MAX_POINTS = 10_000
+"""Most knots a plan may have (a 60 s plan at 10 ms knots is 6000): a bigger message is refused, not queued."""
+MAX_DURATION_S = 60.0
+"""Longest plan, s: a saccade experiment's plans last well under a second."""
+
+
 @dataclass(frozen=True)
 class MotorPlan:
     joint_names: tuple[str, ...]
@@ -41,6 +47,8 @@ class MotorPlan:
         unknown = [n for n in names if known_joints and n not in known_joints]
         if unknown:
             raise PlanError(f"unknown joint names {unknown} (joints: {tuple(known_joints)})")
+        if len(times_s) > MAX_POINTS:
+            raise PlanError(f"{len(times_s)} points: at most {MAX_POINTS}")
         times = tuple(float(t) for t in times_s)
         if not times:
             raise PlanError("a plan needs at least one point")
@@ -48,6 +56,8 @@ class MotorPlan:
             raise PlanError(f"time_from_start must be finite, >= 0 and strictly increasing: {times}")
         if not math.isfinite(start_s):
             raise PlanError("start time must be finite")
+        if times[-1] > MAX_DURATION_S:
+            raise PlanError(f"the plan lasts {times[-1]:g} s: at most {MAX_DURATION_S:g} s")
 
         def table(rows, what, required):
             if rows is None or (not required and all(len(r) == 0 for r in rows)):

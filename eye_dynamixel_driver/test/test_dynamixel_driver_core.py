@@ -214,7 +214,7 @@ def test_fault_storm_ten_thousand_cycles():
 def test_a_plan_is_followed_on_the_bus_within_a_millisecond():
     """The goal each Sync Write carries is the plan's value at the time the write reaches the bus."""
     bus = FakeBus(baud_bps=1_000_000, step_motors=False)  # timing only: the shafts need not move
-    driver = make_driver(bus, max_velocity_rad_s=50.0)
+    driver = make_driver(bus, max_velocity_rad_s=50.0, hardware_max_velocity_rad_s=50.0)  # frozen motors: timing only
     driver.bring_up()
     arrivals = []
     original_write = bus.write
@@ -301,7 +301,9 @@ def test_plans_are_validated():
     assert plan.sample(12.0)[0] == [1.0]
 
 
-def test_overload_is_decoded_and_a_reboot_restores_torque():
+def test_overload_is_decoded_latched_and_cleared_only_by_reboot_and_reset():
+    """Overload: the motor's firmware cuts its torque; the driver latches the fault and holds. A reboot clears
+    the motor's error but the torque stays off until the operator resets the fault (issue 12)."""
     bus = FakeBus(baud_bps=1_000_000)
     driver = make_driver(bus, status_period_cycles=1)
     driver.bring_up()
@@ -309,11 +311,15 @@ def test_overload_is_decoded_and_a_reboot_restores_torque():
     for _ in range(4):
         driver.cycle()
     assert driver.status[3].hardware_errors == ["overload"]
-    assert driver.counts["hardware_error"] == 1
+    assert driver.counts["hardware_error"] == 1 and driver.fault.kind == "hardware_error"
     assert not bus.devices[3].torque_enabled
+    with pytest.raises(DriverError, match="ID 3 .* still reports overload"):
+        driver.reset_fault()
     driver.reboot([3])
-    assert bus.devices[3].torque_enabled and bus.devices[3].get("hardware_error_status") == 0
+    assert not bus.devices[3].torque_enabled and bus.devices[3].get("hardware_error_status") == 0
     assert bus.devices[3].get("return_delay_time") == 0  # reconfigured
+    assert driver.reset_fault() == "cleared hardware_error; torque on at the present positions"
+    assert all(d.torque_enabled for d in bus.devices.values()) and driver.fault is None
     for _ in range(4):
         driver.cycle()
     assert driver.status[3].hardware_errors == []
@@ -341,13 +347,23 @@ def test_a_tripped_watchdog_after_a_host_stall_is_cleared_and_motion_resumes():
     assert min(state.position_rad) > 0.05  # moving towards the command again
 
 
-def test_bring_up_reboots_a_motor_left_in_shutdown():
+def test_bring_up_does_not_reboot_a_motor_left_in_shutdown_unless_asked():
+    """No automatic reboot of a motor in overload or overheating: the driver comes up with the torque off and
+    the fault latched, naming the motor; ``reboot_at_bring_up`` is the operator's explicit request."""
     bus = FakeBus(baud_bps=1_000_000)
     bus.devices[5].raise_hardware_error(HardwareError.OVERHEATING)
     driver = make_driver(bus)
     driver.bring_up()
-    assert driver.counts["reboot_at_bring_up"] == 1
-    assert all(d.torque_enabled and d.get("hardware_error_status") == 0 for d in bus.devices.values())
+    assert driver.counts["reboot_at_bring_up"] == 0 and driver.counts["reboot"] == 0
+    assert driver.fault.kind == "hardware_error" and driver.fault.ids == (5,) and "SO" in driver.fault.message
+    assert not any(d.torque_enabled for d in bus.devices.values())
+    assert not driver.command(NAMES, [0.1] * 6).accepted and driver.counts["rejected_faulted"] == 1
+    asked = FakeBus(baud_bps=1_000_000)
+    asked.devices[5].raise_hardware_error(HardwareError.OVERHEATING)
+    driver = make_driver(asked, reboot_at_bring_up=True)
+    driver.bring_up()
+    assert driver.counts["reboot_at_bring_up"] == 1 and driver.fault is None
+    assert all(d.torque_enabled and d.get("hardware_error_status") == 0 for d in asked.devices.values())
 
 
 def test_shutdown_turns_the_torque_off_and_disarms_the_watchdog():

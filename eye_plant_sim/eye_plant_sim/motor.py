@@ -62,6 +62,20 @@ def _as_array(value, n: int, dtype=float) -> np.ndarray:
     return np.broadcast_to(np.asarray(value, dtype=dtype), (n,))
 
 
+def back_emf_matching_d_gain(spec: MotorSpec) -> float:
+    """The Position D Gain (register units) that gives current-based position mode (5) the damping mode 3 has.
+
+    In mode 3 the PID's output is a PWM, and the motor's back-EMF damps the shaft: ``i = (Kp V e − Kt ω)/R``.
+    In mode 5 the output is a current set by the firmware's current loop, which cancels the back-EMF:
+    ``i = (Kp e + Kd (ω_ref − ω)) V/R``. With ``Kd = Kt / V`` (PWM fraction per rad/s, here converted to
+    the register: KPD = D/16 per 1 ms control period, as ``MotorBank`` reads it) the two are equal wherever
+    neither saturates, so mode 5 below its current cap is the mode-3 servo the planner's linear model assumes.
+    """
+    pulses_per_rad = spec.pulses_per_revolution / (2.0 * math.pi)
+    return spec.torque_constant_n_m_per_a / spec.supply_voltage_v * 16.0 * float(spec.pwm_limit) \
+        / (pulses_per_rad * _CONTROL_PERIOD_S)
+
+
 def position_gain_pwm_per_rad(spec: MotorSpec) -> float:
     """The position loop's proportional gain as PWM fraction per rad of error (e-manual: KPP = P/128 per pulse)."""
     return spec.position_p_gain / 128.0 * spec.pulses_per_revolution / (2.0 * math.pi) / float(spec.pwm_limit)
@@ -99,7 +113,8 @@ class MotorBank:
         # PID gains in "PWM fraction per SI error" (e-manual: KPP = P/128, KPI = P/65536, KPD = P/16).
         self._kpp = position_gain_pwm_per_rad(spec)
         self._kpi = spec.position_i_gain / 65536.0 * pulses_per_rad / pwm_full / _CONTROL_PERIOD_S
-        self._kpd = spec.position_d_gain / 16.0 * pulses_per_rad * _CONTROL_PERIOD_S / pwm_full
+        self._kpd_per_unit = pulses_per_rad * _CONTROL_PERIOD_S / (16.0 * pwm_full)
+        self._kpd = spec.position_d_gain * self._kpd_per_unit
         self._kvp = spec.velocity_p_gain / 128.0 / spec.velocity_unit_rad_s / pwm_full
         self._kvi = spec.velocity_i_gain / 65536.0 / spec.velocity_unit_rad_s / pwm_full / _CONTROL_PERIOD_S
 
@@ -114,14 +129,14 @@ class MotorBank:
 
     def step(self, dt_s: float, *, mode, torque_enabled, goal_position_rad=0.0, goal_velocity_rad_s=0.0,
              goal_current_a=0.0, goal_pwm=0.0, profile_velocity_rad_s=0.0, profile_acceleration_rad_s2=0.0,
-             current_limit_a=None, load_torque_nm=0.0) -> None:
+             current_limit_a=None, load_torque_nm=0.0, position_d_gain=None) -> None:
         """Advance by dt_s. All keyword arrays are (n,) (broadcastable).
 
         ``profile_*`` = 0 means unlimited (as the XM430 registers do). ``goal_pwm`` is a fraction in
         [-1, 1]. ``load_torque_nm`` is the external torque on the output shaft (cable tension ×
         spindle radius, pulling against winding); with torque disabled the shaft is back-driven by the
         load (free, with friction). ``current_limit_a`` (Current Limit (38), modes 0 and 5 only)
-        defaults to the spec's.
+        and ``position_d_gain`` (Position D Gain (80), register units) default to the spec's.
         """
         if not (dt_s > 0.0 and math.isfinite(dt_s)):
             raise ValueError(f"dt_s must be a positive finite number of seconds, got {dt_s!r}")
@@ -161,12 +176,13 @@ class MotorBank:
         self._velocity_error_integral[restart] = 0.0
         self._previous_mode, self._previous_torque = mode.copy(), torque.copy()
 
+        kpd = self._kpd if position_d_gain is None else _as_array(position_d_gain, n) * self._kpd_per_unit
         substeps = max(1, math.ceil(dt_s / self.max_substep_s - 1e-9))
         h = dt_s / substeps
         for _ in range(substeps):
             self._advance_reference(h, position_mode, mode == OperatingMode.VELOCITY, goal, goal_velocity,
                                     v_max, a_max)
-            current = self._current(h, mode, torque, position_mode, goal_current, goal_pwm, current_limit)
+            current = self._current(h, mode, torque, position_mode, goal_current, goal_pwm, current_limit, kpd)
             self._advance_mechanics(h, current, values["load"])
             self.current_a = current
 
@@ -197,11 +213,11 @@ class MotorBank:
         self.reference_velocity_rad_s = np.where(arrived | jump, 0.0, v_new)
 
     # -- controller and motor electrics ---------------------------------------------------------------
-    def _current(self, h, mode, torque, position_mode, goal_current, goal_pwm, current_limit):
+    def _current(self, h, mode, torque, position_mode, goal_current, goal_pwm, current_limit, kpd):
         omega = self.velocity_rad_s
         position_error = self.reference_position_rad - self.position_rad
         velocity_error = self.reference_velocity_rad_s - omega
-        position_output = (self._kpp * position_error + self._kpd * velocity_error
+        position_output = (self._kpp * position_error + kpd * velocity_error
                            + self._kpi * self._position_error_integral)
         velocity_output = self._kvp * velocity_error + self._kvi * self._velocity_error_integral
         pwm = np.select([position_mode & (mode != OperatingMode.CURRENT_BASED_POSITION),

@@ -181,3 +181,27 @@ def test_is_moving_while_the_profile_runs(spec):
     run(bank, 1.5, mode=OperatingMode.POSITION, torque_enabled=True, goal_position_rad=0.5,
         profile_velocity_rad_s=2.0, profile_acceleration_rad_s2=20.0)
     assert not bank.is_moving[0]
+
+
+def test_current_based_position_with_the_matched_d_gain_is_the_position_servo_below_its_cap(spec):
+    """The robot's firmware cap (motors.yaml safety_settings): mode 5, Current Limit 0.6 A, Position D Gain
+    Kt / V. Below the cap it moves exactly as mode 3 (the planner's model): the back-EMF damping mode 3 gets
+    from the supply is the D term in mode 5. Above it, the current (so the stall torque) stops at the cap."""
+    from eye_plant_sim.motor import back_emf_matching_d_gain
+
+    d_gain = round(back_emf_matching_d_gain(spec))
+    assert d_gain == load_description(with_camera=False).safety.position_d_gain
+    cap = 0.6
+    mode5 = dict(mode=OperatingMode.CURRENT_BASED_POSITION, goal_current_a=cap, current_limit_a=cap,
+                 position_d_gain=d_gain)
+    small = dict(torque_enabled=True, goal_position_rad=0.02, load_torque_nm=0.05)
+    p3, _, i3 = run(MotorBank(spec, 1), 0.3, mode=OperatingMode.POSITION, **small)
+    p5, _, i5 = run(MotorBank(spec, 1), 0.3, **mode5, **small)
+    assert np.abs(i3).max() < cap  # unsaturated: the case the planner's linear model describes
+    np.testing.assert_allclose(p5, p3, atol=1e-6)  # the register's rounding of Kd is all that differs
+    stall = dict(torque_enabled=True, goal_position_rad=1.0, load_torque_nm=0.9)  # more than the cap can hold
+    _, _, i3 = run(MotorBank(spec, 1), 0.3, mode=OperatingMode.POSITION, **stall)
+    p5, _, i5 = run(MotorBank(spec, 1), 0.3, **mode5, **stall)
+    assert np.abs(i3).max() > 2.0 and np.abs(i5).max() == pytest.approx(cap)
+    # Stalled against the load: the motor holds at most Kt x cap (+ friction) of cable torque.
+    assert spec.torque_constant_n_m_per_a * cap + spec.coulomb_friction_n_m < 0.9 and p5[-1] < 0.0 < p3[-1]

@@ -107,3 +107,10 @@ cables:
     source: >-
       working limit for 0.3 mm nylon monofilament (breaking load about 60 N for typical 0.30 mm line),
       a safety factor of 3; well below the 200 N the 3 N*m stall torque could pull at a 15 mm spindle
+  breaking_tension:
+    value: 60.0
+    unit: N
+    source: >-
+      typical breaking load of 0.30 mm nylon monofilament (the figure max_tension's safety factor is taken
+      from); not measured on this robot's cable. The motors' firmware current cap keeps the stall tension
+      below it (motors.yaml, safety_settings.current_limit)

@@ -35,3 +35,44 @@ xm430_w210_r:
   velocity_p_gain: {value: 100.0, unit: "1", source: "XM430-W210 e-manual: Velocity P Gain default 100 (KVP = 100/128)"}
   velocity_i_gain: {value: 1920.0, unit: "1", source: "XM430-W210 e-manual: Velocity I Gain default 1920 (KVI = 1920/65536)"}
   pwm_limit: {value: 885, unit: "1", source: "XM430-W210 e-manual: PWM Limit 885 = 100 %"}
+
+# The firmware settings this robot's six motors must hold (checked by the driver at bring-up; written
+# only when asked, with torque off). The cap on cable tension is the firmware's Current Limit in
+# current-based position mode: Current Limit "is used in Torque Control Mode and Current-based Position
+# Control Mode" (e-manual), and inert in position mode (3), where only PWM Limit caps the output.
+safety_settings:
+  operating_mode:
+    value: 5
+    unit: "1"
+    source: >-
+      current-based position mode, so that Current Limit caps the motor torque and with it the cable
+      tension at stall. Position mode (3) could cap only the PWM, which caps speed as much as torque: the
+      saccades reach PWM 0.86 (30 eye-plan saccades, seed 2026), so a PWM Limit that leaves them alone
+      still lets a stalled motor pull 0.9 x 3 N*m / 15 mm = 180 N, three times the cable's breaking load
+      (eye_dynamixel_driver README, "The tension cap")
+  current_limit:
+    value: 0.6
+    unit: A
+    source: >-
+      the least round value above the saccades' peak motor current (0.554 A in 30 eye-plan saccades of
+      5-40 deg, seed 2026: mostly the reflected rotor inertia's acceleration, not the cable), so that the
+      cap leaves the sim figures as they are; it holds a stalled motor to (Kt x 0.6 A + Coulomb friction)
+      / spindle radius = 53.5 N, below the cable's 60 N breaking load. The working maximum (20 N) is
+      enforced by the driver's software tension monitor; the 0.23 A that max_tension x radius / Kt gives
+      would slow the saccades about threefold (git log: aefb47b)
+  position_d_gain:
+    value: 2361
+    unit: "1"
+    source: >-
+      derived (eye_plant_sim.motor.back_emf_matching_d_gain): Kd = Kt / V restores, in mode 5, the
+      electrical damping the back-EMF gives mode 3, so that below the current cap mode 5 is the mode-3
+      servo of the planner's linear model (test_eye_plant_sim_motor). Check the step response on the robot
+  pwm_limit: {value: 885, unit: "1", source: "XM430 e-manual default (100 %): the current cap, not the PWM, limits the tension"}
+  velocity_limit: {value: 7.91367, unit: rad/s, source: "XM430 e-manual default Velocity Limit 330 x 0.229 rpm, as xm430_w210_r.velocity_limit"}
+  temperature_limit: {value: 80, unit: degC, source: "XM430 e-manual default Temperature Limit 80 degC (the motor's rating)"}
+  shutdown:
+    value: 52
+    unit: "1"
+    source: "XM430 e-manual default Shutdown 52: torque off on overheating, electrical shock and overload"
+  position_limit_min: {value: -1.5707963, unit: rad, source: "the driver's goal range -pi/2 (Min Position Limit 1024 pulses); +-47 mm of cable at the 15 mm spindle"}
+  position_limit_max: {value: 1.5707963, unit: rad, source: "the driver's goal range +pi/2 (Max Position Limit 3072 pulses)"}
