@@ -1,11 +1,14 @@
 """``eye-bus``: the fake bus on a pty, a bus scan, and the cycle benchmark.
 
-- ``eye-bus fake --pty [--ids 1 2 3 4 5 6] [--baud B] [--cable-tensions]`` serves emulated
-  XM430-W210-R (factory settings) on a pseudo-terminal; with ``--cable-tensions`` the motors
-  are loaded by the plant's ``eye/cable_tensions`` (over ROS, :mod:`.cable_load`), as the
-  driver's in-process fake bus is, else they run unloaded. The pty path is
-  the first line on stdout; events (watchdog trips, reboots, injected hardware
-  errors) go to stderr as ``<CLOCK_MONOTONIC s> <message>``. Serves until SIGINT/SIGTERM.
+- ``eye-bus fake --pty [--ids 1 2 3 4 5 6] [--baud B] [--cable-tensions] [--link] [--signal-faults ID]``
+  serves emulated XM430-W210-R (factory settings) on a pseudo-terminal; with ``--cable-tensions`` the
+  motors are loaded by the plant's ``eye/cable_tensions`` (over ROS, :mod:`.cable_load`), as the
+  driver's in-process fake bus is, else they run unloaded. The pty path (with ``--link``: a stable
+  symlink to it, like ``/dev/serial/by-id/...``, which survives an unplug) is the first line on
+  stdout; events (watchdog trips, reboots, injected hardware errors) go to stderr as
+  ``<CLOCK_MONOTONIC s> <message>``. With ``--signal-faults ID``, SIGUSR1 raises an overload on motor
+  ID and SIGUSR2 unplugs the adapter, or plugs it back (fault injection from another process).
+  Serves until SIGINT/SIGTERM.
 - ``eye-bus scan --port P [--baud B ...] [--json]`` broadcast-pings at each baud rate
   and lists ID, model number and firmware version (``--port fake`` scans an
   in-process fake bus).
@@ -66,7 +69,20 @@ def _fake(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
-    print(bridge.path, flush=True)
+    if args.signal_faults is not None:
+        from .control_table import HardwareError
+
+        def overload(signum, frame):  # runs between two steps of the serving loop, in its thread
+            bus.devices[args.signal_faults].raise_hardware_error(HardwareError.OVERLOAD)
+            _stderr_event(f"ID {args.signal_faults}: overload raised (SIGUSR1)")
+
+        def toggle_plug(signum, frame):
+            (bridge.replug if bridge.unplugged else bridge.unplug)()
+            _stderr_event(f"adapter {'unplugged' if bridge.unplugged else 'plugged back in'} (SIGUSR2)")
+
+        signal.signal(signal.SIGUSR1, overload)
+        signal.signal(signal.SIGUSR2, toggle_plug)
+    print(bridge.link if args.link else bridge.path, flush=True)
     _stderr_event(f"serving IDs {list(args.ids)} at {args.baud} bps on {bridge.path}"
                   f"{' with wire timing' if args.wire_timing else ''}")
     try:
@@ -209,6 +225,10 @@ def build_parser() -> argparse.ArgumentParser:
     fake.add_argument("--joint-names", nargs="+", default=list(MUSCLES),
                       help="the cable of each ID, in --ids order (default MR LR SR IR SO IO)")
     fake.add_argument("--seed", type=int, default=0)
+    fake.add_argument("--link", action="store_true",
+                      help="print (and serve behind) a stable symlink to the pty, which survives an unplug")
+    fake.add_argument("--signal-faults", type=int, default=None, metavar="ID",
+                      help="SIGUSR1 raises an overload on motor ID; SIGUSR2 unplugs or replugs the adapter")
     fake.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     fake.set_defaults(run=_fake)
     scan = sub.add_parser("scan", help="broadcast-ping a bus and list what answers")
