@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 import time
@@ -135,8 +136,10 @@ def bench_cycle(baud_bps: int, wire_timing: bool, cycles: int, ids=DEFAULT_IDS) 
     port = FakePortHandler(bus)
     port.baudrate = baud_bps
     port.openPort()
+    # The Hardware Error Status read (every 5 ms on the robot: 58 more bytes, 214 a cycle, a 467 Hz wire limit
+    # at 1 Mbps) is status polling too, so it is off here.
     driver = DynamixelDriver(port, DriverConfig(ids=tuple(ids), joint_names=tuple(f"m{i}" for i in ids),
-                                                status_period_cycles=0))
+                                                status_period_cycles=0, hardware_error_period_s=math.inf))
     driver.bring_up()
     bus.wire_timing = wire_timing
     fake_time = _time_fake_bus(bus)

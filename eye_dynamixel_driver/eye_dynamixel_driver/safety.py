@@ -20,6 +20,10 @@ import numpy as np
 from . import units
 
 FAULT_KINDS = ("hardware_error", "over_tension", "slack", "silent_motor", "port_lost")
+SLACK_SPEED_RAD_S = 0.5
+"""Slack is judged only while the spindle turns at least this fast: slower, the dry friction's ±1.3 N (and its
+stick-slip) hides a slack cable as well as a taut one. (On 30 planner saccades, judging from one velocity unit
+up read a 0.6 N cable creeping at the end of a saccade as 0 to -2.5 N for 0.3 s.)"""
 QUIET_FRACTION = 0.2
 """Below this fraction of the hold deceleration, a spindle turns steadily enough for the tension's rate to be trusted."""
 
@@ -132,8 +136,9 @@ class TensionMonitor:
     speed, where the estimate is good; during a servo's start or stop it is not, and those last tens of ms).
     Over-tension: the tension predicted for the moment a hold can have stopped the spindle,
     ``T + max(Ṫ, 0) · (2 periods + ω / a_hold)`` with Ṫ from the medians two readings apart, exceeds the
-    maximum (so that the peak stays near the maximum even when a cable is wound fast against a stiff load). Slack: the median below the threshold, while the spindle turns, for
-    longer than ``slack_time_s``.
+    maximum (so that the peak stays near the maximum even when a cable is wound fast against a stiff load).
+    Slack: the median below the threshold, while the spindle turns at least ``SLACK_SPEED_RAD_S``, for longer
+    than ``slack_time_s``.
     """
 
     model: TensionModel
@@ -191,12 +196,11 @@ class TensionMonitor:
                 problems.append((row, "over_tension", f"cable {name}: tension {tension:.1f} N rising at "
                                  f"{rate[row]:.0f} N/s (predicted {predicted[row]:.1f} N) exceeds the maximum "
                                  f"{self.limits.max_tension_n:g} N"))
-            moving = abs(velocity[row]) >= units.RAD_S_PER_VELOCITY_UNIT
-            if moving and tension < self.limits.slack_tension_n:
+            if abs(velocity[row]) >= SLACK_SPEED_RAD_S and tension < self.limits.slack_tension_n:
                 since = self._slack_since.setdefault(row, stamp_s)
                 if stamp_s - since > self.limits.slack_time_s:
                     problems.append((row, "slack", f"cable {name}: tension {tension:.2f} N below the slack "
                                      f"threshold {self.limits.slack_tension_n:g} N for {stamp_s - since:.2f} s"))
-            elif moving or tension >= self.limits.slack_tension_n + self.model.rest_uncertainty_n:
+            else:
                 self._slack_since.pop(row, None)
         return problems

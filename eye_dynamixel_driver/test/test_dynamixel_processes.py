@@ -354,7 +354,7 @@ def test_a_plan_sent_over_dds_never_reaches_the_bus_early(ros_run, probe):
     bus = ros_run("eye_dynamixel_driver", "eye-bus", "fake", "--pty", "--baud", "1000000", "--log-goals")
     path = wait_for_pty(bus)
     ros_run("eye_dynamixel_driver", "dynamixel_driver", "--ros-args", "-p", f"port:={path}", "-p", "baud:=1000000",
-            "-p", "cycle_rate_hz:=200.0", "-p", "max_velocity_rad_s:=50.0")
+            "-p", "cycle_rate_hz:=200.0", "-p", "max_velocity_rad_s:=7.9")  # the motors' Velocity Limit; the ramp is 3 rad/s
     probe.wait(lambda: len(probe.states) > 5, what="motor states")
     ramp_rad_s, duration_s = 3.0, 0.4
     realtime_minus_monotonic = time.time() - time.monotonic()

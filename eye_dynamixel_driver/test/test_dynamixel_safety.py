@@ -116,6 +116,30 @@ def test_a_command_that_would_over_tension_a_cable_is_caught(monitor):
         assert 1.5 * DESCRIPTION.cables.max_tension_n < peak < DESCRIPTION.cables.breaking_tension_n
 
 
+def test_slack_is_latched_after_the_set_time_only_while_the_spindle_turns():
+    """On the monitor's own torque balance (its weak point: the fake-bus scenario is open, README): a spindle
+    paying out at 2 rad/s with the current that balances friction alone (no cable load) reads ~0 N; after
+    0.2 s below 0.5 N it is slack. At rest the same reading says nothing (the dry friction hides 1.3 N)."""
+    from eye_dynamixel_driver.safety import TensionModel, TensionMonitor
+
+    model = TensionModel.from_description(DESCRIPTION)
+    limits = TensionLimits.from_description(DESCRIPTION)
+    paying_out = -2.0
+    free_current = (model.viscous_friction_n_m_s * paying_out - model.coulomb_friction_n_m) / model.torque_constant_n_m_per_a
+    for velocity, current, slack_expected in ((paying_out, free_current, True), (0.0, 0.0, False),
+                                              (paying_out, free_current + 3.0 * model.spindle_radius_m
+                                               / model.torque_constant_n_m_per_a, False)):
+        monitor = TensionMonitor(model, limits)
+        found = []
+        for k in range(61):  # 0.3 s at 200 Hz
+            found += [(k, kind) for _, kind, _ in monitor.update(k * PERIOD_S, [current], [velocity], ["MR"])]
+        if slack_expected:
+            assert found and found[0][1] == "slack" and found[0][0] * PERIOD_S > limits.slack_time_s
+            assert abs(monitor.filtered_n[0]) < 0.1
+        else:
+            assert found == []
+
+
 def test_the_tension_monitor_reads_the_cables_load_through_the_motor_current():
     """At rest the estimate is the cable's tension within the dry friction's ±τc / r (1.3 N) and one Present
     Current unit (2.69 mA, 0.23 N), on the coupled eye."""
