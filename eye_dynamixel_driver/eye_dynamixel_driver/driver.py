@@ -73,6 +73,46 @@ SILENT_PROBE_CYCLES = 20
 """In the fault state, a silent motor is probed every this many cycles (each probe costs the SDK's timeout)."""
 
 
+class AlertSyncRead(sdk.GroupSyncRead):
+    """``dynamixel_sdk.GroupSyncRead`` that keeps each motor's status error byte (``errors``), which the SDK's
+    own group reads drop: its bit 7 is the Alert flag, set while the motor has a hardware error. The two
+    receive methods are the SDK's (4.1.0), with the error byte stored instead of discarded."""
+
+    def __init__(self, *args):
+        super().__init__(*args)
+        self.errors: dict[int, int] = {}
+
+    def rxPacket(self):
+        self.last_result = False
+        if not self.data_dict:
+            return sdk.COMM_NOT_AVAILABLE
+        result = sdk.COMM_RX_FAIL
+        for dxl_id in self.data_dict:
+            self.data_dict[dxl_id], result, self.errors[dxl_id] = self.ph.readRx(self.port, dxl_id, self.data_length)
+            if result != sdk.COMM_SUCCESS:
+                return result
+        self.last_result = True
+        return result
+
+    def fastSyncReadRxPacket(self):
+        self.last_result = False
+        if not self.data_dict:
+            return sdk.COMM_NOT_AVAILABLE
+        stride = self.data_length + 4  # error, ID, data, CRC
+        raw, result, _ = self.ph.fastSyncReadRx(self.port, sdk.BROADCAST_ID, stride * len(self.data_dict))
+        if result != sdk.COMM_SUCCESS:
+            return result
+        raw = bytearray(raw)
+        for start in range(0, stride * len(self.data_dict), stride):
+            dxl_id = raw[start + 1]
+            if dxl_id not in self.data_dict:
+                return sdk.COMM_RX_CORRUPT
+            self.errors[dxl_id] = raw[start]
+            self.data_dict[dxl_id] = bytearray(raw[start + 2:start + 2 + self.data_length])
+        self.last_result = True
+        return sdk.COMM_SUCCESS
+
+
 def _present_block(data) -> tuple[int, int, int]:
     """(Present Current, Present Velocity, Present Position) register values from the 10-byte block at 126."""
     return (units.to_signed(data[0] | (data[1] << 8), 2),
@@ -149,7 +189,7 @@ class DriverConfig:
     tension_limits: TensionLimits | None = None
     max_acceleration_rad_s2: float = 2000.0
     max_step_s: float = 0.02
-    hardware_error_period_s: float = 0.005
+    hardware_error_period_s: float = 0.1
     silent_misses: int = 5
     hardware_max_velocity_rad_s: float = units.velocity_to_rad_s(ITEMS["velocity_limit"].default)
     reconnect_backoff_s: tuple[float, float] = (0.1, 5.0)
@@ -262,7 +302,7 @@ class DynamixelDriver:
         self.status = {i: MotorStatus() for i in config.ids}
         self.torque_enabled = False
         self.cycles = 0
-        self._read_group = self._sync_read_group(PRESENT_BLOCK_ADDRESS, PRESENT_BLOCK_SIZE)
+        self._read_group = self._sync_read_group(PRESENT_BLOCK_ADDRESS, PRESENT_BLOCK_SIZE, alerts=True)
         self._status_groups = ((ITEMS["bus_watchdog"].address, 1), (ITEMS["present_input_voltage"].address, 3))
         self._status_slot = 0
         self._position_write = sdk.GroupSyncWrite(port, self.packet_handler, ITEMS["goal_position"].address, 4)
@@ -304,8 +344,9 @@ class DynamixelDriver:
             else None
 
     # -- SDK plumbing ---------------------------------------------------------------------------
-    def _sync_read_group(self, address: int, size: int, ids: Sequence[int] | None = None) -> sdk.GroupSyncRead:
-        group = sdk.GroupSyncRead(self.port, self.packet_handler, address, size)
+    def _sync_read_group(self, address: int, size: int, ids: Sequence[int] | None = None,
+                         alerts: bool = False) -> sdk.GroupSyncRead:
+        group = (AlertSyncRead if alerts else sdk.GroupSyncRead)(self.port, self.packet_handler, address, size)
         for device_id in (self.config.ids if ids is None else ids):
             group.addParam(device_id)
         return group
@@ -314,7 +355,7 @@ class DynamixelDriver:
         """A Sync Read group of ``ids`` (cached): the answering motors while one is silent."""
         key = (address, size, ids)
         if key not in self._groups:
-            self._groups[key] = self._sync_read_group(address, size, ids)
+            self._groups[key] = self._sync_read_group(address, size, ids, alerts=address == PRESENT_BLOCK_ADDRESS)
         return self._groups[key]
 
     @property
@@ -541,6 +582,7 @@ class DynamixelDriver:
                 self._hold_and_enable(row, device_id)
             except DriverError as error:
                 failures.append(str(error))
+        seen = self._read_back_torque()
         # Armed last and together, so that the first cycle follows within the interval for every motor.
         for device_id in config.ids:
             try:
@@ -548,7 +590,6 @@ class DynamixelDriver:
                 self.status[device_id].watchdog_tripped = False
             except DriverError as error:
                 failures.append(str(error))
-        seen = self._read_back_torque()
         self._last_write_s = None
         self._goal_velocity = [0.0] * config.n
         off = [i for i, on in seen.items() if not on]
@@ -864,6 +905,8 @@ class DynamixelDriver:
             if fast and not self._plausible(values, stamp):
                 self.counts["rx_implausible"] += 1
                 continue  # the retry is a Sync Read, whose stuffing the SDK does remove
+            if any(group.errors.get(i, 0) & 0x80 and not self.status[i].hardware_error for i in ids):
+                self._hardware_error_read_s = -math.inf  # an Alert: read Hardware Error Status in this cycle
             if fast:
                 self._fast_failures_in_a_row = 0
             elif self._fast_failures_in_a_row >= FAST_SYNC_READ_GIVE_UP and self.fast_sync_read_supported:
@@ -898,14 +941,17 @@ class DynamixelDriver:
         return True
 
     def _read_hardware_errors(self) -> None:
-        """Hardware Error Status of the answering motors (the SDK's group reads drop the status packets' alert bit,
-        so the register is read every ``hardware_error_period_s``); a new error latches a fault at once."""
+        """Hardware Error Status of the answering motors: in the cycle whose state read carried a new Alert bit
+        (:class:`AlertSyncRead` keeps it), and every ``hardware_error_period_s`` as a backstop; a new error
+        latches a fault at once."""
         ids = self.answering_ids
         if not ids:
             return
         address = ITEMS["hardware_error_status"].address
         group = self._group_of(address, 1, ids)
-        if not self._count_result(self._group_read(group, self.fast_sync_read_supported)):
+        # Plain Sync Read: dynamixel-sdk 4.1.0's Fast Sync Read of this one byte went unanswered over a pty
+        # (a 34 ms timeout each cycle, measured), while the six short status packets arrive at once.
+        if not self._count_result(self._group_read(group, False)):
             return
         new = {}
         for device_id in ids:

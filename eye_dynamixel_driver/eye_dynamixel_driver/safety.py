@@ -24,6 +24,9 @@ SLACK_SPEED_RAD_S = 0.5
 """Slack is judged only while the spindle turns at least this fast: slower, the dry friction's ±1.3 N (and its
 stick-slip) hides a slack cable as well as a taut one. (On 30 planner saccades, judging from one velocity unit
 up read a 0.6 N cable creeping at the end of a saccade as 0 to -2.5 N for 0.3 s.)"""
+PREDICT_FROM_FRACTION = 0.5
+"""The tension's rate enters the prediction only above this fraction of the maximum: below, no cable can reach the
+maximum within one reaction (6 N at 2000 N/m wound at 7 rad/s for 30 ms), and a noisy rate would trip it."""
 QUIET_FRACTION = 0.2
 """Below this fraction of the hold deceleration, a spindle turns steadily enough for the tension's rate to be trusted."""
 
@@ -183,7 +186,9 @@ class TensionMonitor:
         steady = np.ones_like(velocity, dtype=bool)
         for (t0, w0, *_), (t1, w1, *_) in zip(readings, readings[1:]):
             steady &= np.abs(w1 - w0) < quiet * (t1 - t0)
-        predicted = self.filtered_n + np.maximum(np.nan_to_num(rate), 0.0) * horizon
+        rising = np.where(self.filtered_n >= PREDICT_FROM_FRACTION * self.limits.max_tension_n,
+                          np.maximum(np.nan_to_num(rate), 0.0), 0.0)
+        predicted = self.filtered_n + rising * horizon
         problems = []
         if len(readings) < 3:  # judge only a full window: three readings, two intervals of the torque balance
             return problems

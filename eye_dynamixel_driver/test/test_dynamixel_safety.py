@@ -290,7 +290,9 @@ def test_over_the_pty_a_hardware_error_during_a_plan_gets_the_same_reaction(pty_
 
     process, link, log = pty_process
     port = open_port(link, 1_000_000)
-    driver = DynamixelDriver(port, robot_config())
+    # No tension monitor here: eye-bus's motors are unloaded and run in slow motion on a loaded machine (their
+    # time is not the wall clock the readings are stamped with), which the torque balance cannot know.
+    driver = DynamixelDriver(port, robot_config(tension_limits=None))
     driver.bring_up()
     delays = []
     for trial in range(3):
