@@ -335,6 +335,7 @@ class DynamixelDriver:
         self._reconnect_at = 0.0
         self._backoff_s = config.reconnect_backoff_s[0]
         self._misses = {i: 0 for i in config.ids}
+        self._group_failures = 0
         self.silent_ids: set[int] = set()
         self._goal_velocity = [0.0] * n
         self._hardware_error_read_s = -math.inf
@@ -839,7 +840,8 @@ class DynamixelDriver:
     def _read_state(self) -> MotorState | None:
         """Present current, velocity and position of every motor that answers (module doc).
 
-        One Fast Sync Read (then Sync Reads) of the answering motors. When every attempt fails, each motor is
+        One Fast Sync Read (then Sync Reads) of the answering motors. When every attempt fails two cycles in a
+        row (one such cycle is usually noise, and the reads on their own cost a timeout each), each motor is
         read on its own, so that a silent one (no reply) does not blind the driver to the others: its values are
         NaN, its ID in ``silent_ids``; later cycles read the others as a group and probe it on its own (each
         cycle until the fault latches, then every ``SILENT_PROBE_CYCLES``). ``silent_misses`` misses in a row
@@ -849,8 +851,12 @@ class DynamixelDriver:
         answering = self.answering_ids
         values = self._read_group_values(answering) if answering else None
         if values is None:
+            self._group_failures += 1
+            if self._group_failures < 2 and not self.silent_ids:
+                return None  # one failed cycle is noise (its retries were spent): try the group again next cycle
             values, probed = {}, config.ids
         else:
+            self._group_failures = 0
             probe = self.fault is None or self.cycles % SILENT_PROBE_CYCLES == 0
             probed = tuple(sorted(self.silent_ids)) if probe else ()
         for device_id in probed:

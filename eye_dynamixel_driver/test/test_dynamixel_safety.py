@@ -344,7 +344,8 @@ def silent_motor(driver, bus, cycles_silent, tick):
 
 def check_silent_motor(driver, states):
     misses = driver.config.silent_misses
-    for state in states:
+    assert states[0] is None  # the first cycle without a reply counts as noise: no state, the group is tried again
+    for state in states[1:]:
         assert state is not None and state.silent_ids == (4,)
         assert math.isnan(state.position_rad[3]) and all(math.isfinite(state.position_rad[r]) for r in (0, 1, 2, 4, 5))
     assert driver.fault is not None and driver.fault.kind == "silent_motor" and driver.fault.ids == (4,)
@@ -371,7 +372,7 @@ def test_over_the_pty_a_silent_motor_is_read_around(pty_bus):
     bus, bridge = pty_bus
     port, driver = pty_driver(bridge)
     driver.bring_up()
-    check_silent_motor(driver, silent_motor(driver, bus, driver.config.silent_misses + 2, driver.cycle))
+    check_silent_motor(driver, silent_motor(driver, bus, driver.config.silent_misses + 3, driver.cycle))
     driver.shutdown()
 
 
