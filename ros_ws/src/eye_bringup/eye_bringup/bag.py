@@ -54,6 +54,8 @@ from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
+from eye_description.rate_monitor import ERROR, OK, WARN, RateMonitor, RateReport
+
 LOG = logging.getLogger(__name__)
 
 #: rosbag2 metadata version written (Jazzy's).
@@ -236,7 +238,9 @@ class QueuedBagWriter:
     unknown type) is counted in ``stats.dropped``, its reason kept in ``stats.errors``
     and passed once per topic to ``on_error``. Every ``flush_period_s`` the writer is
     flushed durably (``None``: only at close) and the free space checked
-    (``on_warning`` once below ``disk.warn_bytes``).
+    (``on_warning`` once below ``disk.warn_bytes``); :attr:`flushes` counts the flushes
+    against that rate (a writer held up by its disk or by a backlog flushes late), read
+    with :meth:`flush_report`.
 
     A failure of the storage, or free space below ``disk.stop_bytes``, ends the
     writing at once (module doc): ``stats.failure`` says why, ``on_failure`` is called
@@ -247,10 +251,13 @@ class QueuedBagWriter:
     _STOP = object()
 
     def __init__(self, open_writer: Callable[[], BagWriter], on_error: Callable[[str], None] = LOG.error,
-                 flush_period_s: float | None = 1.0, *, on_failure: Callable[[str], None] = LOG.error,
-                 on_warning: Callable[[str], None] = LOG.warning, disk: DiskLimits = DiskLimits(),
-                 disk_free: Callable[[Path], int] = free_bytes):
+                 flush_period_s: float | None = 1.0, rate_thresholds: tuple[float, float] = (0.9, 0.5), *,
+                 on_failure: Callable[[str], None] = LOG.error, on_warning: Callable[[str], None] = LOG.warning,
+                 disk: DiskLimits = DiskLimits(), disk_free: Callable[[Path], int] = free_bytes):
         self.flush_period_s = flush_period_s
+        warn, error = rate_thresholds
+        self.flushes = RateMonitor("flushes", 1.0 / flush_period_s, warn_fraction=warn,
+                                   error_fraction=error) if flush_period_s else None
         self.stats = WriterStats()
         self.counts: dict[str, int] = {}
         self.disk = disk
@@ -328,6 +335,8 @@ class QueuedBagWriter:
                 if next_flush is not None and time.monotonic() >= next_flush:
                     low_disk = self._durable_flush(writer)
                     next_flush = time.monotonic() + period
+                    with self._lock:
+                        self.flushes.tick(time.monotonic())
                     if low_disk:
                         break
                 try:
@@ -372,6 +381,13 @@ class QueuedBagWriter:
             self.stats.dropped = self.stats.received - self.stats.durable
         self._on_failure(f"recording stopped: {reason}; {self.stats.dropped} of {self.stats.received} messages "
                          f"not saved")
+
+    def flush_report(self) -> RateReport | None:
+        """The flushes since the last report against ``flush_period_s`` (None without periodic flushes)."""
+        if self.flushes is None:
+            return None
+        with self._lock:
+            return self.flushes.report(time.monotonic())
 
     def close(self) -> WriterStats:
         """Write everything still queued, then close the bag (metadata written)."""
@@ -437,18 +453,19 @@ class PublicationGaps:
         return sum(self.lost.values())
 
 
-def recording_health(stats: WriterStats, lost_in_transport: int) -> tuple[str, str]:
-    """``(level, message)`` for a recorder's diagnostics: ``"ERROR"`` if anything was lost or the writer stopped,
-    ``"WARN"`` when the disk is low, else ``"OK"``. The message never says "0 dropped" when something was."""
+def recording_health(stats: WriterStats, lost_in_transport: int) -> tuple[int, str]:
+    """``(level, message)`` for a recorder's diagnostics (levels of :mod:`eye_description.rate_monitor`): ERROR if
+    anything was lost or the writer stopped, WARN when the disk is low, else OK. The message never says
+    "0 dropped" when something was."""
     parts = [f"{stats.written} written ({stats.durable} durable)", f"{stats.dropped} dropped",
              f"{lost_in_transport} lost before the recorder"]
     if stats.failure:
-        return "ERROR", f"STOPPED: {stats.failure}; " + ", ".join(parts)
+        return ERROR, f"STOPPED: {stats.failure}; " + ", ".join(parts)
     if stats.dropped or lost_in_transport:
-        return "ERROR", ", ".join(parts)
+        return ERROR, ", ".join(parts)
     if stats.low_disk:
-        return "WARN", ", ".join(parts) + f"; disk low: {(stats.free_bytes or 0) / 2**20:.0f} MiB free"
-    return "OK", ", ".join(parts)
+        return WARN, ", ".join(parts) + f"; disk low: {(stats.free_bytes or 0) / 2**20:.0f} MiB free"
+    return OK, ", ".join(parts)
 
 
 @dataclass(frozen=True)

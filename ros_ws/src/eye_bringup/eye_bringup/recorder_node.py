@@ -6,11 +6,16 @@ and writes the MCAP/sqlite3 file, so the callbacks only enqueue. Topic types are
 taken from the ``types`` parameter or discovered from the graph; topics that
 appear later are picked up by a periodic discovery. Each message is stamped with
 its reception time (``received_timestamp`` from the middleware, as ``ros2 bag
-record`` does), or with the node's clock under ``use_sim_time``.
+record`` does), or with the node's clock under ``use_sim_time``. The callbacks take
+the middleware's message info (the reception time and the publisher's sequence
+number) through :class:`eye_description.node_main.WithMessageInfo`, which passes it
+under the EventsExecutor every node spins in.
 
 On Ctrl-C (SIGINT) or SIGTERM the queue is drained and the bag closed, so a cut
-short bag is complete (metadata written). Counts per topic, the writer backlog
-and dropped messages are published on ``/diagnostics`` every second and logged
+short bag is complete (metadata written). Counts per topic, the writer backlog,
+dropped messages and the writer's flushes against ``flush_period_s`` (a writer
+held up flushes late: WARN below ``rate_warn_fraction``, ERROR below
+``rate_error_fraction``) are published on ``/diagnostics`` every second and logged
 at the end.
 
 Nothing is lost silently (:mod:`eye_bringup.bag`): a writer failure (disk full, I/O
@@ -44,6 +49,7 @@ Parameters (all fixed once the node runs):
 from __future__ import annotations
 
 import datetime
+import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -57,7 +63,9 @@ from eye_bringup.bag import (STORAGES, BagError, BagWriter, DiskLimits, Publicat
                              recording_health)
 from eye_bringup.topic_monitor import message_type
 from eye_bringup.ros_interop import subscription_qos, to_bag_qos, string_array_parameter
-from eye_description.node_main import spin_node
+from eye_description.diagnostics import RateLog, declare_rate_thresholds
+from eye_description.node_main import WithMessageInfo, spin_node
+from eye_description.rate_monitor import OK
 
 
 def _pairs(entries: list[str], what: str) -> dict[str, str]:
@@ -120,11 +128,13 @@ class Recorder(Node):
         self._skipped: dict[str, str] = {}
         self._gaps = PublicationGaps()
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._rate_log = RateLog(self)
         disk = DiskLimits(warn_bytes=self.get_parameter("disk_warn_mb").value << 20,
                           stop_bytes=self.get_parameter("disk_stop_mb").value << 20)
         self._writer = QueuedBagWriter(lambda: BagWriter(output, storage, custom_data=custom),
                                       on_error=self.get_logger().error,
                                       flush_period_s=self.get_parameter("flush_period_s").value,
+                                      rate_thresholds=declare_rate_thresholds(self),
                                       on_failure=self._on_writer_failure, on_warning=self.get_logger().warning,
                                       disk=disk)
         self._use_sim_time = self.get_parameter("use_sim_time").value
@@ -171,7 +181,7 @@ class Recorder(Node):
         qos = [to_bag_qos(p) for p in offered]
         self._writer.add_topic(topic, msgtype, qos)
         self._recorded[topic] = self.create_subscription(
-            cls, topic, lambda raw, info, t=topic, m=msgtype, q=qos: self._on_message(t, m, q, raw, info),
+            cls, topic, WithMessageInfo(lambda raw, info, t=topic, m=msgtype, q=qos: self._on_message(t, m, q, raw, info)),
             subscription_qos(offered, self._depth), raw=True)
         self.get_logger().info(f"recording {topic} [{msgtype}]")
 
@@ -199,8 +209,11 @@ class Recorder(Node):
     def _publish_diagnostics(self) -> None:
         stats = self._writer.stats
         status = DiagnosticStatus(name="eye_bringup: recorder", hardware_id=self.bag_path)
-        level, status.message = recording_health(stats, self._gaps.total)
-        status.level = getattr(DiagnosticStatus, level)
+        level, message = recording_health(stats, self._gaps.total)
+        flushes = self._writer.flush_report()
+        rate_level, behind, rate_values = self._rate_log([flushes] if flushes else [], time.monotonic())
+        status.level = bytes([max(level, rate_level)])
+        status.message = message + (f"; {behind}" if behind else "")
         status.values = [KeyValue(key="bag", value=self.bag_path),
                          KeyValue(key="received", value=str(stats.received)),
                          KeyValue(key="written", value=str(stats.written)),
@@ -213,6 +226,7 @@ class Recorder(Node):
         status.values += [KeyValue(key=f"lost {t}", value=str(n)) for t, n in sorted(self._gaps.lost.items())]
         status.values += [KeyValue(key=f"loss not measurable {t}", value="several publishers")
                           for t in sorted(self._gaps.unmeasurable)]
+        status.values += [KeyValue(key=k, value=v) for k, v in rate_values.items()]
         status.values += [KeyValue(key=f"count {t}", value=str(n)) for t, n in list(self._writer.counts.items())]
         status.values += [KeyValue(key=f"error {t}", value=e) for t, e in {**self._skipped, **stats.errors}.items()]
         msg = DiagnosticArray(status=[status])
@@ -231,7 +245,7 @@ class Recorder(Node):
         level, health = recording_health(stats, self._gaps.total)
         # the context may already be shut down (signal): log without /rosout
         logger = rclpy.logging.get_logger(f"eye_bringup.{self.get_name()}")
-        (logger.info if level == "OK" else logger.error)(
+        (logger.info if level == OK else logger.error)(
             f"bag {self.bag_path} closed: {health} ({counts}); writer backlog peak {stats.backlog_peak}")
 
 
