@@ -76,6 +76,24 @@ def load_torque_from_tensions(names, tensions_n, joint_names, spindle_radius_m: 
     return by_joint(names, tensions_n, joint_names, "tension") * spindle_radius_m
 
 
+class EmulatedClock:
+    """Emulated time, s, for a fake bus and its host: it runs only when advanced, by the host (:meth:`advance`:
+    a test's cycle) and by the waits of a :class:`FakePortHandler` on a bus that keeps it (a reply that never
+    comes costs the SDK's packet timeout here, not on the wall clock)."""
+
+    def __init__(self, now_s: float = 0.0):
+        self.now = float(now_s)
+
+    def __call__(self) -> float:
+        return self.now
+
+    def advance(self, seconds: float) -> None:
+        self.now += seconds
+
+    def wait_until(self, time_s: float) -> None:
+        self.now = max(self.now, time_s)
+
+
 @dataclass
 class FaultInjection:
     """Fault rates (probabilities per reply or per device-cycle) and the seeded RNG that draws them.
@@ -640,7 +658,11 @@ class FakePortHandler(dynamixel_sdk.PortHandler):
     """A ``dynamixel_sdk.PortHandler`` wired to a :class:`FakeBus` instead of a serial port.
 
     The SDK's PacketHandler and group reads/writes use it unchanged, timeouts included (they
-    assume the SDK's ``LATENCY_TIMER``, as on a real port). :meth:`unplug` makes it behave as a
+    assume the SDK's ``LATENCY_TIMER``, as on a real port). On a bus whose clock is an
+    :class:`EmulatedClock` the SDK's packet timeouts run on that clock: a read waits, in emulated
+    time, for the bytes on their way or, if none will come before the SDK's deadline, until the
+    deadline, so a lost reply costs 34 ms of emulated time and no wall time (the SDK's protocol code
+    still runs, and still decides). :meth:`unplug` makes it behave as a
     USB adapter pulled out mid-run: every read and write raises ``OSError`` (``EIO``, what pyserial
     raises as ``SerialException``) and opening it fails, until :meth:`replug`. The motors behind it
     keep running (and their bus watchdogs keep counting).
@@ -679,12 +701,22 @@ class FakePortHandler(dynamixel_sdk.PortHandler):
         self._check_plugged()
         return self.bus.available()
 
+    def getCurrentTime(self):
+        """The SDK's time base for packet timeouts, ms: an emulated bus clock's, else the SDK's (the wall clock)."""
+        clock = self.bus.clock
+        return clock() * 1e3 if isinstance(clock, EmulatedClock) else super().getCurrentTime()
+
     def readPort(self, length):
         """Like a blocking serial read: wait (sleeping, not spinning) for bytes already on their way,
-        but never past the SDK's packet timeout, so a late reply is still late."""
+        but never past the SDK's packet timeout, so a late reply is still late. On an emulated clock
+        the wait passes on that clock, to the bytes or just past the deadline (the SDK's check is strict)."""
         self._check_plugged()
         ready = self.bus.ready_time(length)
-        if ready is not None:
+        clock = self.bus.clock
+        if isinstance(clock, EmulatedClock):
+            deadline_s = (self.packet_start_time + self.packet_timeout) * 1e-3
+            clock.wait_until(ready if ready is not None and ready <= deadline_s else deadline_s + 1e-6)
+        elif ready is not None:
             timeout_left_s = (self.packet_timeout - self.getTimeSinceStart()) / 1e3
             wait = min(ready - self.bus.clock(), timeout_left_s, MAX_READ_WAIT_S)
             if wait > SLEEP_OVERSHOOT_S:

@@ -3,7 +3,8 @@ fault reaction, the operator's reset, a silent motor, a lost port, partial torqu
 settings, the goal's step and acceleration limits, and the 10,000-cycle fault storm.
 
 Times are measured on the driver's clock; the fault-timing tests run on the wall clock (the real cycle),
-the others on a shared clock that advances one cycle at a time (so a loaded machine changes nothing).
+the others on an emulated clock shared by the driver and the bus, which advances one cycle at a time and by
+the SDK's timeouts (so a loaded machine changes nothing, and a lost reply costs no wall time).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from eye_description.frames import MUSCLES
 from eye_dynamixel_driver import units
 from eye_dynamixel_driver.control_table import HardwareError
 from eye_dynamixel_driver.driver import DriverConfig, DriverError, DynamixelDriver
-from eye_dynamixel_driver.fake_bus import FakeBus, FakePortHandler, FaultInjection
+from eye_dynamixel_driver.fake_bus import EmulatedClock, FakeBus, FakePortHandler, FaultInjection
 from eye_dynamixel_driver.port import open_port
 from eye_dynamixel_driver.pty_bridge import PtyBridge
 from eye_dynamixel_driver.safety import TensionLimits
@@ -38,14 +39,6 @@ def robot_config(**overrides) -> DriverConfig:
     overrides.setdefault("write_firmware_settings", True)
     overrides.setdefault("watchdog_s", 2.54)
     return DriverConfig.from_description(DESCRIPTION, **overrides)
-
-
-class SharedClock:
-    def __init__(self):
-        self.now = 0.0
-
-    def __call__(self) -> float:
-        return self.now
 
 
 def fake_driver(clock=None, bus=None, **overrides):
@@ -95,7 +88,7 @@ def test_a_command_that_would_over_tension_a_cable_is_caught(monitor):
     """MR and LR wound against each other on a robot whose cables are 4x stiffer than described: 1.5 rad of
     winding would pull 48 N. The software monitor stops it with the peak (the plant's true tension) at most
     110 % of the 20 N maximum; without it, the firmware's 0.6 A cap alone holds it below the 60 N break."""
-    clock = SharedClock()
+    clock = EmulatedClock()
     overrides = {} if monitor else {"tension_limits": None}
     bus, _, driver = fake_driver(clock, **overrides)
     driver.bring_up()
@@ -143,7 +136,7 @@ def test_slack_is_latched_after_the_set_time_only_while_the_spindle_turns():
 def test_the_tension_monitor_reads_the_cables_load_through_the_motor_current():
     """At rest the estimate is the cable's tension within the dry friction's ±τc / r (1.3 N) and one Present
     Current unit (2.69 mA, 0.23 N), on the coupled eye."""
-    clock = SharedClock()
+    clock = EmulatedClock()
     bus, _, driver = fake_driver(clock)
     driver.bring_up()
     eye = CoupledEye(bus)
@@ -353,7 +346,7 @@ def check_silent_motor(driver, states):
 
 
 def test_a_silent_motor_does_not_blind_the_driver_to_the_others():
-    clock = SharedClock()
+    clock = EmulatedClock()
     bus, _, driver = fake_driver(clock)
     driver.bring_up()
 
@@ -377,7 +370,7 @@ def test_over_the_pty_a_silent_motor_is_read_around(pty_bus):
 
 
 def test_a_lost_port_latches_a_fault_and_reconnects_with_back_off():
-    clock = SharedClock()
+    clock = EmulatedClock()
     bus, port, driver = fake_driver(clock)
     driver.bring_up()
     for _ in range(5):
@@ -453,7 +446,7 @@ def test_firmware_safety_settings_are_checked_and_written_only_when_asked():
 
 
 def test_after_a_host_stall_the_goal_does_not_leap_and_it_accelerates_within_its_limit():
-    clock = SharedClock()
+    clock = EmulatedClock()
     bus, _, driver = fake_driver(clock)
     driver.bring_up()
     driver.written_goals = []
@@ -499,11 +492,11 @@ def test_fault_storm_of_ten_thousand_cycles():
     """Dropped, corrupt and late replies throughout, a motor silent for 50 cycles, one overload and one port loss:
     no crash, no goal but the commanded, rate-limited ones and the holds, every fault counted, and the latched
     state cleared only by the reset. On a shared clock, 1 ms a cycle, with the motors frozen (the bus's protocol,
-    registers and faults are what is under test; the motor model would cost most of the run)."""
-    clock = SharedClock()
-    # Late replies come 1.5 ms of bus time late: after the SDK has given up on them (its timeout runs on the wall
-    # clock, while the shared clock stands still within a cycle), and before the next cycle clears the port.
-    faults = FaultInjection(drop_reply=0.002, corrupt_reply=0.003, late_reply=0.001, late_reply_s=0.0015, seed=12)
+    registers and faults are what is under test; the motor model would cost most of the run). The SDK's timeouts
+    run on the same emulated clock: every lost reply costs 34 ms of it."""
+    clock = EmulatedClock()
+    # Late replies come 50 ms late, after the SDK's 34 ms timeout: the next transaction may find them first.
+    faults = FaultInjection(drop_reply=0.002, corrupt_reply=0.003, late_reply=0.001, late_reply_s=0.05, seed=12)
     bus, port, driver = fake_driver(clock, FakeBus(baud_bps=1_000_000, faults=faults, clock=clock, step_motors=False),
                                     status_period_cycles=20, tension_limits=None)
     driver.bring_up()
