@@ -39,9 +39,12 @@ import dataclasses
 import datetime
 import json
 import math
+import multiprocessing
+import os
 import sys
 import time
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -383,10 +386,10 @@ class DemoOptions:
     amplitude_deg: float = 10.0
     phase_s: float = 0.4
     #: Eye camera rate, Hz, in both runs. Rendering, estimating and recording a 640x480 frame costs
-    #: about 35 ms of CPU in all; at the camera's 30 Hz, in real time, that starves the driver and the
-    #: plant of a 2-core machine, and in lockstep (every frame processed) it slows the graph. The
-    #: demo reads the vision estimates at rest, where 10 Hz is plenty.
-    camera_rate_hz: float = 10.0
+    #: 35-100 ms of CPU in all on a 2-core machine; at the camera's 30 Hz, in real time, that starves
+    #: the driver and the plant, and in lockstep (every frame processed) it is the graph's largest
+    #: cost after the plant and the driver. The demo reads the vision estimates at rest.
+    camera_rate_hz: float = 5.0
     #: Run the graphs on the host's clock instead of in lockstep (timing experiments).
     real_time: bool = False
 
@@ -482,6 +485,8 @@ def run_nori(options: DemoOptions, log: Callable[[str], None]) -> dict:
         "plant_sim": {"model": "nori-pull-only", "camera_rate_hz": options.camera_rate_hz},
         "dynamixel_driver": {"ids": [1, 2], "joint_names": list(NORI_JOINTS)},
     }, exclude=("saccade_planner",))
+    # Beside the six-cable graph: its plant and driver on the other two cores' turns.
+    profile = profile.with_cpus("plant_sim", (1,)).with_cpus("dynamixel_driver", (0,))
     result = {"bag": str(bag), "model": "nori-pull-only", "amplitude_deg": options.amplitude_deg,
               "cycles": options.cycles, "inverse_cycles": options.inverse_cycles,
               "torsion_truth_deg": [], "torsion_vision_deg": []}
@@ -524,6 +529,24 @@ def analyse(bag: str, out: Path) -> dict:
             "sections": report.sections}
 
 
+def _logger(began: float) -> Callable[[str], None]:
+    def log(message: str) -> None:
+        print(f"[eye-demo {time.monotonic() - began:5.1f} s] {message}", flush=True)
+    return log
+
+
+def _run_in_domain(run: Callable[[DemoOptions, Callable[[str], None]], dict], options: DemoOptions,
+                   domain_id: int | None, began: float) -> dict:
+    """``run`` with rclpy up, in DDS domain ``domain_id`` (None: the environment's), its graph's nodes too."""
+    if domain_id is not None:
+        os.environ["ROS_DOMAIN_ID"] = str(domain_id)
+    rclpy.init()
+    try:
+        return run(options, _logger(began))
+    finally:
+        rclpy.try_shutdown()
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="eye-demo", description=__doc__.splitlines()[0])
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%d_%H%M%S")
@@ -546,19 +569,18 @@ def main(argv: list[str] | None = None) -> int:
                           real_time=args.real_time)
     options.out.mkdir(parents=True, exist_ok=True)
     began = time.monotonic()
-
-    def log(message: str) -> None:
-        print(f"[eye-demo {time.monotonic() - began:5.1f} s] {message}", flush=True)
-
+    log = _logger(began)
     log(f"writing to {options.out}")
-    rclpy.init()
-    try:
-        six_cable = run_six_cable(options, log)
-        nori = run_nori(options, log)
-    finally:
-        rclpy.try_shutdown()
-    log("analysing the bags")
-    six_cable["analysis"] = analyse(six_cable["bag"], options.out / "report_six_cable")
+    # The two runs are two graphs in two DDS domains, Nori's in a process of its own: each lockstep graph
+    # waits on its messages most of the time, and the other uses the cores meanwhile.
+    nori_domain = (int(os.environ.get("ROS_DOMAIN_ID", "0")) + 1) % 233
+    with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        nori_run = pool.submit(_run_in_domain, run_nori, options, nori_domain, began)
+        six_cable = _run_in_domain(run_six_cable, options, None, began)
+        log("analysing the six-cable bag")
+        six_cable["analysis"] = analyse(six_cable["bag"], options.out / "report_six_cable")
+        nori = nori_run.result()
+    log("analysing Nori's bag")
     nori["analysis"] = analyse(nori["bag"], options.out / "report_nori")
     both = lambda k: (f"six-cable {six_cable['analysis']['summary'][k].split(': ', 1)[1]}; "
                       f"Nori {nori['analysis']['summary'][k].split(': ', 1)[1]}")

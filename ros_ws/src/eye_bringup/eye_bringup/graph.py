@@ -20,6 +20,7 @@ A **profile** (YAML, shipped ones in ``eye_bringup/profiles/``) lists nodes::
         respawn: true              # restart after a crash (optional): never after a clean exit (code 0)
         respawn_delay_s: 1.0
         respawn_max_per_minute: 3  # then give up, loudly
+        cpus: [1]                  # optional: pin the process to these CPUs (those the machine has)
       - name: fake_bus             # a plain program (not a ROS node): no --ros-args
         package: eye_dynamixel_driver
         executable: eye-bus
@@ -47,6 +48,11 @@ be stopped individually, which is what makes an ordered shutdown possible
 the graph is exactly what ``ros2 launch`` would start, with the same
 executables and parameters. The cost is a few extra interpreters' memory and
 DDS participants, negligible here.
+
+**CPU affinity** (``cpus``): a node's process is pinned to the listed CPUs that the runner may use
+(on a machine with one, nothing is pinned). The sim profile puts the plant and the driver on CPUs
+0 and 1: in lockstep they answer each other on every tick, and the kernel, waking each on the
+other's core, would run them one after the other (the eye_bringup README gives the measurement).
 
 **Lockstep** (``lockstep: true``; the sim profile): every node gets ``lockstep: true`` and
 ``use_sim_time: true``, except the clock node, which gets ``lockstep: true`` and owns ``/clock``
@@ -98,6 +104,7 @@ class NodeSpec:
     ros_args: bool = True
     announces: str = ""
     ready_timeout_s: float = 30.0
+    cpus: tuple[int, ...] = ()
 
     def references(self) -> set[str]:
         """The ``${name}`` variables this node's parameters and arguments use."""
@@ -241,6 +248,11 @@ class Profile:
         """This profile with ``network`` fields changed (``domain_id``, ``discovery_range``, ``static_peers``)."""
         return dataclasses.replace(self, network=dataclasses.replace(self.network, **changes))
 
+    def with_cpus(self, node: str, cpus: tuple[int, ...]) -> Profile:
+        """This profile with ``node`` pinned to ``cpus`` (:class:`NodeSpec`)."""
+        changed = dataclasses.replace(self.node(node), cpus=tuple(cpus))
+        return dataclasses.replace(self, nodes=tuple(changed if n.name == node else n for n in self.nodes))
+
     def with_parameter(self, node: str, name: str, value) -> Profile:
         spec = self.node(node)
         changed = dataclasses.replace(spec, parameters={**spec.parameters, name: value})
@@ -285,7 +297,10 @@ def parse_profile(document: dict, source: str = "profile") -> Profile:
                         arguments=tuple(str(a) for a in _field(raw, "arguments", list, where, [])),
                         ros_args=_field(raw, "ros_args", bool, where, True),
                         announces=_field(raw, "announces", str, where, ""),
-                        ready_timeout_s=_field(raw, "ready_timeout_s", float, where, 30.0))
+                        ready_timeout_s=_field(raw, "ready_timeout_s", float, where, 30.0),
+                        cpus=tuple(_field(raw, "cpus", list, where, [])))
+        if not all(isinstance(cpu, int) and not isinstance(cpu, bool) and cpu >= 0 for cpu in spec.cpus):
+            raise GraphError(f"{where}.cpus: expected CPU numbers (integers >= 0), got {list(spec.cpus)}")
         if spec.respawn_delay_s < 0:
             raise GraphError(f"{where}.respawn_delay_s: must be >= 0")
         if spec.respawn_max_per_minute < 1:
@@ -487,6 +502,9 @@ class GraphRunner:
                                                   f"node {spec.name}")
         node = self.running[spec.name] = _Running(spec, self.commands[spec.name], self._sink, self.log_dir,
                                                   self.environment)
+        pinned = set(spec.cpus) & os.sched_getaffinity(0)
+        if pinned and len(os.sched_getaffinity(0)) > 1:
+            os.sched_setaffinity(node.process.pid, pinned)
         self.log(f"started {spec.name} ({spec.package}/{spec.executable}, pid {node.process.pid})")
         if spec.announces:
             if not node.first_line_ready.wait(spec.ready_timeout_s) or not node.first_line:

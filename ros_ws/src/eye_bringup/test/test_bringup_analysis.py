@@ -393,3 +393,13 @@ def test_a_lockstep_run_is_on_simulated_time_and_a_run_that_kept_its_rates_has_n
         bag.add_topic("/eye/cable_tensions", "sensor_msgs/msg/JointState", [make_qos()])
         bag.write("/eye/cable_tensions", int(T0 * 1e9), serialize_message(joints(T0, "effort", np.ones(6))))
     assert analyze(path).sections["timing"]["status"] == "absent"
+
+
+@pytest.mark.parametrize("custom_data, routing", [({"profile": "sim"}, "none"),     # a bag that does not say
+                                                   ({"profile": "sim", "pulleys": "active"}, "active")])
+def test_the_bag_section_reports_the_plants_cable_routing(tmp_path, custom_data, routing):
+    path = tmp_path / "routed"
+    with BagWriter(path, custom_data=custom_data) as bag:
+        bag.add_topic("/eye/orientation", "geometry_msgs/msg/QuaternionStamped")
+        bag.write("/eye/orientation", int(T0 * 1e9), serialize_message(quaternion_msg(T0, from_gaze_angles(0.0, 0.0))))
+    assert analyze(path).sections["bag"]["pulleys"] == routing
