@@ -48,8 +48,10 @@ def test_killed_driver_is_reported_respawned_and_resumes_without_a_motor_jump(ro
              "arguments": ["fake", "--pty", "--baud", "1000000"], "ros_args": False, "announces": "bus_port"},
             {"name": "recorder", "package": "eye_bringup", "executable": "recorder",
              "parameters": {"output": str(bag), "topics": ["eye/motor_states", "eye/motor_commands"]}},
+            # eye-bus's motors start at factory settings and carry no cable
             {"name": "dynamixel_driver", "package": "eye_dynamixel_driver", "executable": "dynamixel_driver",
-             "parameters": {"port": "${bus_port}", "baud": 1000000}, "respawn": True, "respawn_delay_s": 0.5},
+             "parameters": {"port": "${bus_port}", "baud": 1000000, "write_firmware_settings": True,
+                            "tension_monitor": False}, "respawn": True, "respawn_delay_s": 0.5},
         ]}))
     lines: list[str] = []
     runner = GraphRunner(load_profile(profile), sink=lines.append)

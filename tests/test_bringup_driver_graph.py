@@ -40,7 +40,7 @@ def test_runner_drives_the_fake_bus_records_it_and_turns_torque_off_first(ros_no
              "parameters": {"output": str(bag), "topics": ["eye/motor_states", "eye/motor_commands"],
                             "metadata": ["profile=sim"]}},
             {"name": "dynamixel_driver", "package": "eye_dynamixel_driver", "executable": "dynamixel_driver",
-             "parameters": {"port": "fake"}},
+             "parameters": {"port": "fake", "tension_monitor": False}},  # motors without cables
         ]}))
     lines: list[str] = []
     runner = GraphRunner(load_profile(profile_path), sink=lines.append)

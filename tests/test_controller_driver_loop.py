@@ -46,7 +46,7 @@ def test_fake_motors_follow_the_planned_saccade(ros_run, probe, wait_for):
     from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 
     driver = ros_run("eye_dynamixel_driver", "dynamixel_driver", "--ros-args", "-p", "port:=fake",
-                     "-p", "cycle_rate_hz:=100.0")
+                     "-p", "cycle_rate_hz:=100.0", "-p", "tension_monitor:=false")  # motors without cables
     # The plan starts 0.8 s after it is sent, so the planner's burst of CPU is over before the bus runs it.
     planner = ros_run("eye_controller", "saccade_planner", "--ros-args", "-p", "start_delay_s:=0.8")
     wait_for(lambda: len(probe.states) > 20, TIMEOUT_S, "motor states from the fake bus")

@@ -677,6 +677,18 @@ class DynamixelDriver:
             except (DriverError, *PORT_ERRORS) as error:
                 self.log.error(f"watchdog disarm failed: {error}")
 
+    def reconfigure(self, config: DriverConfig) -> None:
+        """Take the limits of ``config`` at run time (speed, current rate, tension: a checked ``DriverConfig``
+        has refused any beyond the hardware's); the bus configuration (ids, mode, registers) must not change."""
+        fixed = ("ids", "joint_names", "mode", "current_limit_a", "position_min_rad", "position_max_rad",
+                 "watchdog_s", "safety", "position_d_gain")
+        changed = [name for name in fixed if getattr(config, name) != getattr(self.config, name)]
+        if changed:
+            raise ValueError(f"{', '.join(changed)} are set at bring-up; restart the driver to change them")
+        self.config = config
+        if self.tension_monitor is not None and config.tension_limits is not None:
+            self.tension_monitor.limits = config.tension_limits
+
     # -- commands -------------------------------------------------------------------------------
     def command(self, names: Sequence[str], positions_rad: Sequence[float] = (),
                 currents_a: Sequence[float] = ()) -> CommandResult:

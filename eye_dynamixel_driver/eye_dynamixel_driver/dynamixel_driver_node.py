@@ -17,7 +17,22 @@ Topics (relative names, so ``/eye/...`` in the root namespace):
   rate against ``cycle_rate_hz`` with its worst gap and late cycles (WARN below
   ``rate_warn_fraction``, ERROR below ``rate_error_fraction``), and the cycles that overran
   their period on the bus (on the robot a late cycle is a real event).
-- services ``eye/torque_enable`` (std_srvs/SetBool) and ``eye/reboot`` (std_srvs/Trigger).
+- services ``eye/torque_enable`` (std_srvs/SetBool), ``eye/reboot`` (std_srvs/Trigger; refused while a
+  plan runs) and ``eye/reset_fault`` (std_srvs/Trigger: the operator clears the latched fault).
+
+**Safety** (issue 12; the core is :mod:`.driver` and :mod:`.safety`): the motors run the description's
+firmware cap (``mode`` current-based position, Current Limit and Position D Gain from
+``safety_settings``), checked at bring-up (written only with ``write_firmware_settings``; a motor in
+overload or overheating is rebooted only with ``reboot_at_bring_up`` or through ``eye/reboot``). A
+hardware error, an over-tension or a slack cable (the tension estimated from present current; limit
+``max_tension_n``, never above the description's), a motor silent for ``silent_misses`` reads, or a lost
+serial port latches the fault state: the plan is dropped, the motors hold (the faulted one torque off),
+commands are refused and ``/diagnostics`` shows ERROR naming the cable and the port, until
+``eye/reset_fault``. A silent motor's position, velocity and effort are published as NaN. A plan whose
+``header.stamp`` lies more than ``plan_late_tolerance_s`` in the past or ``plan_max_lead_s`` in the
+future is refused and counted (``plans_stale``, ``plans_ahead``); one that starts late within the
+tolerance, or unstamped, is counted (``plans_late``, ``plans_unstamped``: in lockstep, where its start
+depends on delivery, with a warning).
 
 **Lockstep** (``lockstep: true``, with ``port: fake`` only; the sim profile): there is no cycle
 timer. The driver runs one bus cycle for each ``eye/motor_step`` (sensor_msgs/JointState from the
@@ -59,13 +74,14 @@ from eye_description.rate_monitor import ERROR, OK, WARN, RateMonitor
 from .driver import ControlMode, DriverConfig, DriverError, DynamixelDriver
 from .fake_bus import FakeBus, by_joint, load_torque_from_tensions
 from .port import FAKE_PORT, PortError, open_port
-from .trajectory import MotorPlan, PlanError
+from .safety import TensionLimits
+from .trajectory import PLAN_STARTS, MotorPlan, PlanError, plan_start
 
 FAKE_WATCHDOG_S = 2.54
 """The in-process fake bus dies with the driver, so its watchdog guards nothing: a trip there would only come
 from the whole process stalling on a loaded machine, and would stop a simulated experiment for nothing."""
 
-RUNTIME_PARAMETERS = ("max_velocity_rad_s", "max_current_rate_a_s", "cycle_rate_hz")
+RUNTIME_PARAMETERS = ("max_velocity_rad_s", "max_current_rate_a_s", "cycle_rate_hz", "max_tension_n")
 """Parameters that may change while running; the rest configure the motors at bring-up (read-only)."""
 
 
@@ -74,30 +90,49 @@ def _stamp_to_s(stamp) -> float:
 
 
 class DynamixelDriverNode(Node):
-    def __init__(self):
-        super().__init__("dynamixel_driver")
+    def __init__(self, **node_options):
+        """``node_options`` go to rclpy's Node (a context, parameter overrides)."""
+        super().__init__("dynamixel_driver", **node_options)
         description = load_description()
         self.spindle_radius_m = description.cables.spindle_radius_m
-        tension_cap_current_a = min(description.cables.max_tension_n * self.spindle_radius_m
-                                    / description.motor.torque_constant_n_m_per_a, 3.209)
+        safety = description.safety
+        max_tension_n = description.cables.max_tension_n
         p = self._declare
         port_name = p("port", FAKE_PORT, "serial device (/dev/ttyUSB0, /dev/serial/by-id/...) or 'fake'", read_only=True)
         baud = p("baud", 1_000_000, "bus bit rate, bps (dynamixel_sdk-supported rates)", (9600, 4_500_000),
                  read_only=True)
         ids = p("ids", [1, 2, 3, 4, 5, 6], "Dynamixel IDs, one per joint", read_only=True)
         names = p("joint_names", list(MUSCLES), "joint (cable) names, in ids order", read_only=True)
-        mode = p("mode", "position", "position | current_based_position | current", read_only=True)
-        config = DriverConfig(
+        mode = p("mode", ControlMode.from_register(safety.operating_mode).value,
+                 "position | current_based_position | current (default: the description's safety_settings, the "
+                 "tension cap)", read_only=True)
+        monitor = p("tension_monitor", True, "estimate each cable's tension from present current and latch a fault "
+                    "on over-tension or slack (position modes)", read_only=True)
+        tension = p("max_tension_n", max_tension_n, f"the tension monitor's maximum cable tension, N (at most the "
+                    f"description's {max_tension_n:g} N)", (0.1, max_tension_n))
+        config = DriverConfig.from_description(
+            description,
             ids=tuple(ids), joint_names=tuple(names), mode=ControlMode(mode),
-            position_min_rad=p("position_min_rad", -math.pi / 2, "lowest spindle goal, rad", (-math.pi, math.pi),
-                               read_only=True),
-            position_max_rad=p("position_max_rad", math.pi / 2, "highest spindle goal, rad", (-math.pi, math.pi),
-                               read_only=True),
-            current_limit_a=p("current_limit_a", tension_cap_current_a,
-                              "largest goal current and the motors' Current Limit, A (default: max cable "
-                              "tension x spindle radius / Kt, from eye_description)", (0.003, 3.209), read_only=True),
-            max_velocity_rad_s=p("max_velocity_rad_s", 7.9, "largest rate of change of the written goal position, "
-                                 "rad/s", (0.01, 50.0)),
+            write_firmware_settings=p("write_firmware_settings", port_name == FAKE_PORT,
+                                      "write firmware safety settings that differ from the description at bring-up "
+                                      "(EEPROM, torque off) instead of refusing the torque-on (default: true only "
+                                      "with port 'fake', whose emulated motors start at factory settings)",
+                                      read_only=True),
+            reboot_at_bring_up=p("reboot_at_bring_up", False, "reboot at bring-up a motor that reports a hardware "
+                                 "error (overload, overheating); default: come up faulted for an operator to look",
+                                 read_only=True),
+            tension_limits=(dataclasses.replace(TensionLimits.from_description(description), max_tension_n=tension)
+                            if monitor else None),
+            position_min_rad=p("position_min_rad", safety.position_limit_min_rad, "lowest spindle goal, rad",
+                               (-math.pi, math.pi), read_only=True),
+            position_max_rad=p("position_max_rad", safety.position_limit_max_rad, "highest spindle goal, rad",
+                               (-math.pi, math.pi), read_only=True),
+            current_limit_a=p("current_limit_a", safety.current_limit_a,
+                              "largest goal current and the motors' Current Limit, A (default: the description's "
+                              "safety_settings, the tension cap)", (0.003, 3.209), read_only=True),
+            max_velocity_rad_s=p("max_velocity_rad_s", min(7.9, safety.velocity_limit_rad_s),
+                                 "largest rate of change of the written goal position, rad/s (at most the motors' "
+                                 "Velocity Limit)", (0.01, safety.velocity_limit_rad_s)),
             max_current_rate_a_s=p("max_current_rate_a_s", 50.0, "largest rate of change of the goal current, A/s",
                                    (0.01, 1000.0)),
             profile_velocity_rad_s=p("profile_velocity_rad_s", 0.0, "motor profile velocity, rad/s (0: none)",
@@ -108,9 +143,15 @@ class DynamixelDriverNode(Node):
                          "Bus Watchdog: the motors stop this long after the last packet, s (default 0.1; 2.54 "
                          "with port 'fake', whose bus dies with the driver)", (0.02, 2.54), read_only=True),
             retries=p("retries", 2, "extra attempts per read within a cycle", (0, 10), read_only=True),
-            status_period_cycles=p("status_period_cycles", 20, "cycles between hardware-error/temperature reads",
+            status_period_cycles=p("status_period_cycles", 20, "cycles between watchdog/voltage/temperature reads",
                                    (0, 10000), read_only=True),
+            silent_misses=p("silent_misses", 5, "reads in a row a motor may miss before the fault latches",
+                            (1, 1000), read_only=True),
         )
+        self.plan_late_tolerance_s = p("plan_late_tolerance_s", 0.1, "a plan stamped to start more than this in the "
+                                       "past is refused, s", (0.0, 10.0))
+        self.plan_max_lead_s = p("plan_max_lead_s", 10.0, "a plan stamped to start more than this in the future is "
+                                 "refused, s", (0.0, 3600.0))
         self.cycle_rate_hz = p("cycle_rate_hz", 200.0, "bus cycle rate, Hz", (1.0, 1000.0))
         self.lockstep = p("lockstep", False, "run one bus cycle per eye/motor_step of the plant, on its simulated "
                           "time (port 'fake' only)", read_only=True)
@@ -147,9 +188,10 @@ class DynamixelDriverNode(Node):
         self.overruns = 0
         self._window_overruns = 0
         self._longest_cycle_s = 0.0
-        #: Lockstep: plans without a start stamp (started on arrival, so at a step that depends on
-        #: delivery) and plans that arrived after their start.
-        self.lockstep_plan_faults = {"unstamped": 0, "late": 0}
+        #: Plans by how their stamped start stood to the clock on arrival (trajectory.PLAN_STARTS).
+        self.plan_starts = dict.fromkeys(PLAN_STARTS, 0)
+        #: The latched fault last published on /diagnostics.
+        self._reported_fault = None
         self._last_state: JointState | None = None
 
         self.state_pub = self.create_publisher(JointState, "eye/motor_states", 10)
@@ -164,6 +206,7 @@ class DynamixelDriverNode(Node):
             self.create_subscription(JointState, "eye/cable_tensions", self._on_cable_tensions, 10)
         self.create_service(SetBool, "eye/torque_enable", self._on_torque_enable)
         self.create_service(Trigger, "eye/reboot", self._on_reboot)
+        self.create_service(Trigger, "eye/reset_fault", self._on_reset_fault)
         self.cycle_timer = None if self.lockstep else self.create_timer(1.0 / self.cycle_rate_hz, self._on_cycle)
         self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
 
@@ -181,6 +224,8 @@ class DynamixelDriverNode(Node):
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         changes = {}
         for parameter in parameters:
+            if parameter.name in ("plan_late_tolerance_s", "plan_max_lead_s"):
+                continue  # read where used
             if parameter.name not in RUNTIME_PARAMETERS:
                 return SetParametersResult(successful=False,
                                            reason=f"{parameter.name} is set at bring-up; restart the driver")
@@ -191,11 +236,17 @@ class DynamixelDriverNode(Node):
         rate = changes.pop("cycle_rate_hz", None)
         if rate is not None and self.lockstep:
             return SetParametersResult(successful=False, reason="in lockstep the plant's steps set the cycle rate")
+        tension = changes.pop("max_tension_n", None)
+        config = self.driver.config
+        if tension is not None and config.tension_limits is None:
+            return SetParametersResult(successful=False, reason="the tension monitor is off (tension_monitor)")
         try:
-            config = dataclasses.replace(self.driver.config, **changes)
+            if tension is not None:
+                changes["tension_limits"] = dataclasses.replace(config.tension_limits, max_tension_n=tension)
+            config = dataclasses.replace(config, **changes)
+            self.driver.reconfigure(config)
         except ValueError as error:
             return SetParametersResult(successful=False, reason=str(error))
-        self.driver.config = config
         if rate is not None:
             self.cycle_rate_hz = rate
             self._rate.set_rate(rate)
@@ -219,14 +270,25 @@ class DynamixelDriverNode(Node):
             self.get_logger().warning(f"clamped to the limits: {result.clamped}", throttle_duration_sec=1.0)
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
-        start = _stamp_to_s(msg.header.stamp) or self._now_s()
-        if self.lockstep and start <= self._now_s():
+        now = self._now_s()
+        start, kind = plan_start(_stamp_to_s(msg.header.stamp), now, self.get_parameter("plan_late_tolerance_s").value,
+                                 self.get_parameter("plan_max_lead_s").value)
+        self.plan_starts[kind] += 1
+        if kind in ("stale", "ahead"):
+            self.driver.counts["rejected_trajectory"] += 1
+            self._bad("eye/motor_trajectory", f"{kind} plan: stamped to start at {start:.3f} s, the clock reads "
+                      f"{now:.3f} s (limits: {self.get_parameter('plan_late_tolerance_s').value:g} s late, "
+                      f"{self.get_parameter('plan_max_lead_s').value:g} s ahead)")
+            return
+        if self.lockstep and kind in ("late", "unstamped"):
             # Started on arrival, or due before the cycle just run: where it starts depends on delivery.
-            kind = "late" if _stamp_to_s(msg.header.stamp) else "unstamped"
-            self.lockstep_plan_faults[kind] += 1
             self.get_logger().warning(f"lockstep: {kind} plan on eye/motor_trajectory (start {start:.3f} s, last "
-                                      f"cycle {self._now_s():.3f} s): its timing is not repeatable",
-                                      throttle_duration_sec=5.0)
+                                      f"cycle {now:.3f} s): its timing is not repeatable", throttle_duration_sec=5.0)
+        if self.driver.fault is not None:
+            self.driver.counts["rejected_faulted"] += 1
+            self._bad("eye/motor_trajectory", f"the driver is in the fault state ({self.driver.fault.kind}); an "
+                      f"operator must reset it (eye/reset_fault)")
+            return
         points = list(msg.points)
         try:
             if not points:
@@ -300,13 +362,27 @@ class DynamixelDriverNode(Node):
             response.success, response.message = False, str(error)
         return response
 
+    def _plan_running(self) -> bool:
+        """A plan is due or under way (not yet past its last knot)."""
+        return self.plan is not None and self._now_s() <= self.plan.end_s
+
     def _on_reboot(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         try:
+            self.driver.reboot(plan_running=self._plan_running())
             self.plan = None
-            self.driver.reboot()
-            response.success, response.message = True, "rebooted and brought up again"
+            response.success, response.message = True, ("rebooted; the fault stays latched until eye/reset_fault"
+                                                         if self.driver.fault else "rebooted and brought up again")
         except DriverError as error:
             response.success, response.message = False, str(error)
+        self.get_logger().warning(f"eye/reboot: {response.message}")
+        return response
+
+    def _on_reset_fault(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        try:
+            response.success, response.message = True, self.driver.reset_fault()
+        except DriverError as error:
+            response.success, response.message = False, str(error)
+        self.get_logger().warning(f"eye/reset_fault: {response.message}")
         return response
 
     # -- the cycle --------------------------------------------------------------------------------
@@ -322,6 +398,12 @@ class DynamixelDriverNode(Node):
                 positions, currents = sample
                 self.driver.command(self.plan.joint_names, positions, currents or ())
         state = self.driver.cycle()
+        if self.driver.fault is not None and self.plan is not None:
+            self.plan = None
+            self.get_logger().error(f"plan dropped: {self.driver.fault.kind} fault latched; the motors hold")
+        if self.driver.fault is not self._reported_fault:
+            self._reported_fault = self.driver.fault
+            self._publish_diagnostics()  # a fault's ERROR goes out at once, not at the next second
         if self.lockstep:
             self._rate.tick(self._cycle_ns * 1e-9)
         else:
@@ -361,27 +443,46 @@ class DynamixelDriverNode(Node):
             message += (f"; {self._window_overruns} cycles overran their {1e3 / self.cycle_rate_hz:.1f} ms period "
                         f"(longest so far {1e3 * self._longest_cycle_s:.1f} ms)")
             self._window_overruns = 0
-        if any(self.lockstep_plan_faults.values()):
+        refused = self.plan_starts["stale"] + self.plan_starts["ahead"]
+        repeatability = self.plan_starts["late"] + self.plan_starts["unstamped"] if self.lockstep else 0
+        if refused or repeatability:
             level = max(level, WARN)
-            message += (f"; lockstep plans unstamped {self.lockstep_plan_faults['unstamped']}, "
-                        f"late {self.lockstep_plan_faults['late']}")
+            message += (f"; plans refused stale {self.plan_starts['stale']}, ahead {self.plan_starts['ahead']}; "
+                        f"late {self.plan_starts['late']}, unstamped {self.plan_starts['unstamped']}")
+        port = str(self.port.getPortName())
+        fault = driver.fault
+        if fault is not None:
+            level = ERROR
+            message = f"FAULT {fault.kind} (port {port}): {fault.message}; " + message
+        elif not driver.port_ok:
+            level = ERROR
         values = {"mode": "lockstep" if self.lockstep else "real time", **rate_values,
                   "overruns": self.overruns, "longest_cycle_ms": f"{1e3 * self._longest_cycle_s:.2f}",
                   "cycles": driver.cycles, "bad_messages": self.bad_messages,
-                  **{f"lockstep_plans_{k}": v for k, v in self.lockstep_plan_faults.items()},
+                  "fault": fault.kind if fault else "none", "fault_ids": list(fault.ids) if fault else [],
+                  "port_ok": driver.port_ok, "silent_ids": sorted(driver.silent_ids),
+                  **{f"plans_{k}": v for k, v in self.plan_starts.items()},
                   **{f"count_{k}": v for k, v in counts.items()}}
-        overall = status("dynamixel_driver: bus", str(self.port.getPortName()), level,
+        overall = status("dynamixel_driver: bus", port, level,
                          f"{message}; torque {'on' if driver.torque_enabled else 'off'}", values)
         array.status.append(overall)
-        for name, device_id in zip(driver.config.joint_names, driver.config.ids):
+        tensions = driver.last_state.tension_n if driver.last_state is not None else None
+        for row, (name, device_id) in enumerate(zip(driver.config.joint_names, driver.config.ids)):
             motor = driver.status[device_id]
-            errors = motor.hardware_errors
+            problems = [f"hardware error: {', '.join(motor.hardware_errors)}"] if motor.hardware_errors else []
+            if device_id in driver.silent_ids:
+                problems.append("silent (no reply): its state is published as NaN")
+            if motor.watchdog_tripped:
+                problems.append("bus watchdog tripped")
+            if fault is not None and device_id in fault.ids:
+                problems.append(f"{fault.kind}: {fault.message}")
             array.status.append(status(
-                f"dynamixel_driver: {name}", f"dynamixel id {device_id}",
-                ERROR if errors or motor.watchdog_tripped else OK,
-                ("hardware error: " + ", ".join(errors)) if errors else "ok",
-                {"hardware_error_status": motor.hardware_error, "temperature_c": motor.temperature_c,
-                 "input_voltage_v": motor.input_voltage_v, "watchdog_tripped": motor.watchdog_tripped}))
+                f"dynamixel_driver: {name}", f"dynamixel id {device_id} on {port}", ERROR if problems else OK,
+                "; ".join(problems) or "ok",
+                {"cable": name, "hardware_error_status": motor.hardware_error, "temperature_c": motor.temperature_c,
+                 "input_voltage_v": motor.input_voltage_v, "watchdog_tripped": motor.watchdog_tripped,
+                 "torque": driver.motor_torque.get(device_id),
+                 "tension_n": f"{tensions[row]:.2f}" if tensions is not None else "n/a"}))
         self.diagnostics_pub.publish(array)
 
 

@@ -26,6 +26,26 @@ MAX_POINTS = 10_000
 MAX_DURATION_S = 60.0
 """Longest plan, s: a saccade experiment's plans last well under a second."""
 
+PLAN_STARTS = ("on_time", "unstamped", "late", "stale", "ahead")
+"""How a plan's stamped start stands to the driver's clock on arrival (:func:`plan_start`)."""
+
+
+def plan_start(stamp_s: float, now_s: float, late_tolerance_s: float, max_lead_s: float) -> tuple[float, str]:
+    """Where a plan whose ``header.stamp`` is ``stamp_s`` (0: start on arrival) starts, seen at ``now_s``, s.
+
+    Returns ``(start_s, kind)``, ``kind`` one of :data:`PLAN_STARTS`: ``unstamped`` (starts now), ``late``
+    (due at or before now, by at most ``late_tolerance_s``: it starts part-way through), ``stale`` (due more
+    than ``late_tolerance_s`` ago: a replayed or held-up plan, to be refused), ``ahead`` (due more than
+    ``max_lead_s`` after now: a clock mismatch, to be refused), else ``on_time``.
+    """
+    if stamp_s == 0.0:
+        return now_s, "unstamped"
+    if stamp_s > now_s + max_lead_s:
+        return stamp_s, "ahead"
+    if stamp_s < now_s - late_tolerance_s:
+        return stamp_s, "stale"
+    return stamp_s, "late" if stamp_s <= now_s else "on_time"
+
 
 @dataclass(frozen=True)
 class MotorPlan:

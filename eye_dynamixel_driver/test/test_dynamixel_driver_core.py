@@ -15,7 +15,7 @@ from eye_dynamixel_driver.driver import (FAST_SYNC_READ_GIVE_UP, READ_FAILURE_CO
 from eye_dynamixel_driver.protocol import Instruction
 from eye_dynamixel_driver.fake_bus import FakeBus, FaultInjection
 from eye_dynamixel_driver.port import check_latency_timer, latency_timer_ms, open_port
-from eye_dynamixel_driver.trajectory import MotorPlan, PlanError
+from eye_dynamixel_driver.trajectory import MotorPlan, PlanError, plan_start
 
 NAMES = ("MR", "LR", "SR", "IR", "SO", "IO")
 
@@ -397,3 +397,14 @@ def test_config_is_validated():
         DriverConfig(position_min_rad=0.5, position_max_rad=0.1)
     with pytest.raises(ValueError, match="watchdog"):
         DriverConfig(watchdog_s=5.0)
+
+
+def test_a_plans_stamp_is_judged_against_the_clock():
+    """Tolerances 0.1 s late, 10 s ahead, at t = 100 s: unstamped starts now; late within the tolerance starts
+    part-way; beyond either bound the plan is to be refused."""
+    judge = lambda stamp: plan_start(stamp, 100.0, 0.1, 10.0)
+    assert judge(0.0) == (100.0, "unstamped")
+    assert judge(100.5) == (100.5, "on_time")
+    assert judge(100.0) == (100.0, "late") and judge(99.95) == (99.95, "late")
+    assert judge(99.8)[1] == "stale" and judge(1.0)[1] == "stale"
+    assert judge(110.5)[1] == "ahead" and judge(109.5)[1] == "on_time"

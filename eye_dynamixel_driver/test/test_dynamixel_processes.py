@@ -159,7 +159,7 @@ def near(state: JointState, target: float, tolerance: float) -> bool:
 @pytest.mark.dds
 def test_node_on_the_in_process_fake_bus(ros_run, probe):
     driver = ros_run("eye_dynamixel_driver", "dynamixel_driver", "--ros-args", "-p", "port:=fake",
-                     "-p", "cycle_rate_hz:=100.0")
+                     "-p", "cycle_rate_hz:=100.0", "-p", "tension_monitor:=false")  # no cables: slack is true
     probe.wait(lambda: len(probe.states) > 5, what="motor states")
     state = probe.states[-1]
     assert list(state.name) == NAMES and len(state.position) == len(state.velocity) == len(state.effort) == 6
@@ -250,9 +250,14 @@ def read_registers(path: str, name: str, ids=range(1, 7)) -> list[int]:
         port.closePort()
 
 
+ON_A_NEW_PTY_BUS = ("-p", "write_firmware_settings:=true", "-p", "tension_monitor:=false")
+"""Driver parameters for ``eye-bus fake --pty``: its motors start at factory settings (the driver writes the
+description's, as a lab does once), and carry no cable (the tension monitor would rightly see slack)."""
+
+
 def start_on_pty(ros_run, fake_pty, probe, *parameters):
     bus, path = fake_pty
-    args = ["--ros-args", "-p", f"port:={path}", "-p", "baud:=1000000", "-p", "cycle_rate_hz:=100.0"]
+    args = ["--ros-args", "-p", f"port:={path}", "-p", "baud:=1000000", "-p", "cycle_rate_hz:=100.0", *ON_A_NEW_PTY_BUS]
     for parameter in parameters:
         args += ["-p", parameter]
     driver = ros_run("eye_dynamixel_driver", "dynamixel_driver", *args)
@@ -337,7 +342,7 @@ def test_a_restarted_driver_takes_over_without_a_jump_or_a_torque_drop(ros_run, 
     log_before = len(bus.output().splitlines())
     probe.states.clear()
     second = ros_run("eye_dynamixel_driver", "dynamixel_driver", "--ros-args", "-p", f"port:={path}",
-                     "-p", "baud:=1000000", "-p", "cycle_rate_hz:=100.0")
+                     "-p", "baud:=1000000", "-p", "cycle_rate_hz:=100.0", *ON_A_NEW_PTY_BUS)
     probe.wait(lambda: len(probe.states) > 50, what="states from the second driver")
     tolerance = 3 * units.RAD_PER_PULSE
     assert all(near(state, 0.3, 0.005 + tolerance) for state in probe.states)  # no jump, from the first state on
@@ -354,7 +359,7 @@ def test_a_plan_sent_over_dds_never_reaches_the_bus_early(ros_run, probe):
     bus = ros_run("eye_dynamixel_driver", "eye-bus", "fake", "--pty", "--baud", "1000000", "--log-goals")
     path = wait_for_pty(bus)
     ros_run("eye_dynamixel_driver", "dynamixel_driver", "--ros-args", "-p", f"port:={path}", "-p", "baud:=1000000",
-            "-p", "cycle_rate_hz:=200.0", "-p", "max_velocity_rad_s:=7.9")  # the motors' Velocity Limit; the ramp is 3 rad/s
+            *ON_A_NEW_PTY_BUS, "-p", "cycle_rate_hz:=200.0", "-p", "max_velocity_rad_s:=7.9")  # the motors' Velocity Limit; the ramp is 3 rad/s
     probe.wait(lambda: len(probe.states) > 5, what="motor states")
     ramp_rad_s, duration_s = 3.0, 0.4
     realtime_minus_monotonic = time.time() - time.monotonic()

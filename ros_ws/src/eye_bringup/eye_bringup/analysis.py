@@ -643,7 +643,7 @@ def _timing(report: Report, diagnostics: list, first_command_s: float | None) ->
                         plant[key] = max(plant.get(key, 0.0), float(values[key]))
                 if "real_time_factor" in values:
                     lockstep.setdefault("real_time_factor", []).append(float(values["real_time_factor"]))
-            for key in ("lockstep_plans_late", "lockstep_plans_unstamped"):
+            for key in ("plans_late", "plans_unstamped"):
                 if key in values:
                     lockstep[key] = max(lockstep.get(key, 0), int(values[key]))
     mode = "lockstep" if "lockstep" in modes else "real time" if modes else "unknown"

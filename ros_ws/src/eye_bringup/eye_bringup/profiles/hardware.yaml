@@ -25,6 +25,12 @@ nodes:
     executable: dynamixel_driver
     parameters:
       port: /dev/ttyUSB0
+      # The tension cap: current-based position mode, Current Limit and Position D Gain from the
+      # description's safety_settings (the driver's defaults, spelled out). Firmware settings that
+      # differ refuse the torque-on; write them once, deliberately, with write_firmware_settings: true.
+      mode: current_based_position
+      write_firmware_settings: false
+      reboot_at_bring_up: false  # a motor in overload or overheating waits for an operator
     respawn: true              # after a crash only, never after a clean stop
     respawn_delay_s: 2.0
     respawn_max_per_minute: 3  # then eye-graph gives up, loudly

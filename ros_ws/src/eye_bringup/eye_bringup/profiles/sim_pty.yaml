@@ -39,6 +39,7 @@ nodes:
     parameters:
       port: ${bus_port}
       baud: 1000000
+      write_firmware_settings: true  # eye-bus's emulated motors start at factory settings
     respawn: true              # after a crash only, never after a clean stop
     respawn_delay_s: 1.0
     respawn_max_per_minute: 3
