@@ -75,9 +75,7 @@ def back_emf_matching_d_gain(spec: MotorSpec) -> float:
     the register: KPD = D/16 per 1 ms control period, as ``MotorBank`` reads it) the two are equal wherever
     neither saturates, so mode 5 below its current cap is the mode-3 servo the planner's linear model assumes.
     """
-    pulses_per_rad = spec.pulses_per_revolution / (2.0 * math.pi)
-    return spec.torque_constant_n_m_per_a / spec.supply_voltage_v * 16.0 * float(spec.pwm_limit) \
-        / (pulses_per_rad * _CONTROL_PERIOD_S)
+    return spec.torque_constant_n_m_per_a / spec.supply_voltage_v / _position_d_gain_pwm_s_per_rad(spec, 1.0)
 
 
 def _position_d_gain_pwm_s_per_rad(spec: MotorSpec, d_gain):

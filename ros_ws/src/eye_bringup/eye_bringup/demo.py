@@ -483,7 +483,9 @@ def run_nori(options: DemoOptions, log: Callable[[str], None]) -> dict:
     profile = _profile(options, bag, {
         "recorder": {"metadata": ["profile=sim", "experiment=nori_cyclotorsion"]},
         "plant_sim": {"model": "nori-pull-only", "camera_rate_hz": options.camera_rate_hz},
-        "dynamixel_driver": {"ids": [1, 2], "joint_names": list(NORI_JOINTS)},
+        # Each of Nori's motors winds one end of its tendon and pays out the other (paper 000, §V.A): its
+        # current is the difference of two tensions, which the one-cable tension monitor cannot judge.
+        "dynamixel_driver": {"ids": [1, 2], "joint_names": list(NORI_JOINTS), "tension_monitor": False},
     }, exclude=("saccade_planner",))
     # Beside the six-cable graph: its plant and driver on the other two cores' turns.
     profile = profile.with_cpus("plant_sim", (1,)).with_cpus("dynamixel_driver", (0,))

@@ -40,6 +40,9 @@ nodes:
       port: ${bus_port}
       baud: 1000000
       write_firmware_settings: true  # eye-bus's emulated motors start at factory settings
+      # eye-bus's motors fall behind the wall clock the readings are stamped with on a loaded machine,
+      # which the tension monitor's torque balance cannot know.
+      tension_monitor: false
     respawn: true              # after a crash only, never after a clean stop
     respawn_delay_s: 1.0
     respawn_max_per_minute: 3
