@@ -33,17 +33,17 @@ PROBE = textwrap.dedent('''
     from eye_bringup.demo import Conductor
     from eye_controller.targets import TorsionRule, direction_from_angles
 
-    rclpy.init()
+    # The sim graph runs in lockstep: for a saccade the probe stamps its target on the plant's simulated time
+    # (/clock), so that the planner finds the eye state at that stamp.
+    rclpy.init(args=["--ros-args", "-p", "use_sim_time:=true"] if "--saccade" in sys.argv else None)
     conductor = Conductor()
     mine, theirs, seconds = sys.argv[1].split(","), sys.argv[2].split(","), float(sys.argv[3])
-    deadline = time.monotonic() + 90
-    names = set()
-    while not set(mine) <= names and time.monotonic() < deadline:
-        rclpy.spin_once(conductor, timeout_sec=0.1)
-        names = set(conductor.get_node_names())
-    end = time.monotonic() + seconds  # time for the other side to be discovered, if it can be
-    while time.monotonic() < end:
-        rclpy.spin_once(conductor, timeout_sec=0.1)
+    # Spun by its own executor only: rclpy.spin_once(conductor) would move it to the global executor.
+    try:
+        conductor.spin_until(lambda: set(mine) <= set(conductor.get_node_names()), 90.0, "this side's nodes")
+    except TimeoutError:
+        pass  # reported below as a missing node
+    conductor.spin_for(seconds)  # time for the other side to be discovered, if it can be
     names = set(conductor.get_node_names())
     result = {"mine": sorted(set(mine) & names), "theirs": sorted(set(theirs) & names)}
     if "--saccade" in sys.argv:
@@ -66,6 +66,8 @@ PROBE = textwrap.dedent('''
         result["seconds_to_target"] = time.monotonic() - started
         result["final_error_deg"] = error_deg()
     print(json.dumps(result), flush=True)
+    conductor.close()
+    rclpy.try_shutdown()
 ''')
 
 ROBOT_NODES = ["plant_sim", "dynamixel_driver"]

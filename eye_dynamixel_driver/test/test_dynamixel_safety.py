@@ -95,7 +95,8 @@ def test_a_command_that_would_over_tension_a_cable_is_caught(monitor):
     eye = CoupledEye(bus, stiff_cables(4.0))
     run_coupled(driver, bus, eye, clock, 0.3)  # settle at the pretension
     command = [1.5, 1.5, 0.0, 0.0, 0.0, 0.0]
-    run_coupled(driver, bus, eye, clock, 1.5, command)
+    # 0.6 s: the peak comes within 0.3 s in either case (the hold, or the stall at the 0.6 A cap), then stays.
+    run_coupled(driver, bus, eye, clock, 0.6, command)
     peak = eye.peak.max()
     print(f"over-tension ({'monitored' if monitor else 'firmware cap only'}): peak {peak:.1f} N, "
           f"fault {driver.fault.kind if driver.fault else None}")
