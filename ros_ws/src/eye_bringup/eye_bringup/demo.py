@@ -53,15 +53,17 @@ from builtin_interfaces.msg import Time as TimeMessage
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import QuaternionStamped
 from rclpy.node import Node
+from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from rosgraph_msgs.msg import Clock as ClockMessage
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
 from tqdm import tqdm
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from eye_bringup.analysis import analyze, summary_lines
 from eye_bringup.graph import GraphRunner, Profile, load_profile
-from eye_bringup.report import jsonable, write_report
+from eye_bringup.recorder_node import DEFAULT_EXCLUDE
+from eye_bringup.ros_interop import DDS_MATCH_SETTLE_S
+from eye_controller.execution import SETTLE_S as BATCH_SETTLE_S
 from eye_controller.plant_models import PlantModels
 from eye_controller.saccade_planner_node import LOCKSTEP_START_DELAY_S
 from eye_controller.targets import TorsionRule, direction_from_angles, saccade_walk
@@ -70,8 +72,9 @@ from eye_description.frames import HEAD_FRAME, MUSCLES, torsion_from_listing
 from eye_description.node_main import make_executor
 from eye_plant_sim.nori import CYCLIC_PATH, INVERSE_PATH
 
-#: Rest after each saccade's predicted end before the next target, s.
-SETTLE_S = 0.4
+#: Rest after each saccade's predicted end before the next target, s: ``eye-plan batch``'s, so that
+#: both read the final orientation as long after the plan's end.
+SETTLE_S = BATCH_SETTLE_S
 #: The eye counts as settled when it turns less than this over :data:`SETTLED_WINDOW_S` of plant time, rad.
 SETTLED_ANGLE_RAD = math.radians(0.01)
 SETTLED_WINDOW_S = 0.1
@@ -83,6 +86,8 @@ TRUTH_HISTORY = 1000
 NORI_JOINTS = ("tendon_1", "tendon_2")
 #: Lockstep: the topic on which the conductor releases simulated time (a gate of the plant).
 RELEASE_TOPIC = "eye_demo/sim_release"
+#: The profile's recorder node (the sim profile's name for it).
+RECORDER_NODE = "recorder"
 #: Lockstep: simulated time between two looks at a waiting condition, s. The conductor keeps one
 #: such chunk released ahead, and acts at the end of the chunk after the one its condition held in.
 #: It releases time in whole chunks only, so the plant's tick (5 ms) must divide it.
@@ -323,6 +328,28 @@ class Conductor(Node):
                         and (self.lockstep or self.vision is not None), timeout_s,
                         "the plant, the driver and the vision estimate")
 
+    def wait_for_recorder(self, nodes: list[tuple[str, str]], exclude: set[str], timeout_s: float = 60.0) -> None:
+        """Until the recorder subscribes to every topic ``nodes`` ((name, namespace)) and the conductor publish, but
+        ``exclude`` and hidden ones; before any simulated time is released, so in lockstep the
+        bag holds the run from its first message (the recorder finds topics by periodic discovery)."""
+        def missing() -> list[str]:
+            present = set(self.get_node_names_and_namespaces())
+            absent = [node for node in nodes if node not in present]
+            if absent:
+                return absent
+            gaps = []
+            for node, namespace in [*nodes, (self.get_name(), self.get_namespace())]:
+                gaps += [topic for topic, _ in self.get_publisher_names_and_types_by_node(node, namespace)
+                         if topic not in exclude
+                         and not topic_or_service_is_hidden(topic)
+                         and not any(info.node_name == RECORDER_NODE
+                                     for info in self.get_subscriptions_info_by_topic(topic))]
+            return gaps
+
+        self._spin(lambda: not missing(), timeout_s, "the recorder to subscribe to the graph's topics")
+        settled = time.monotonic() + DDS_MATCH_SETTLE_S   # and for the publishers to match it (the first frame)
+        self._spin(lambda: time.monotonic() > settled, timeout_s, "the recorder's subscriptions to match")
+
     def send_target(self, target: Rotation) -> None:
         message = QuaternionStamped()
         message.header.frame_id = HEAD_FRAME
@@ -379,7 +406,7 @@ class DemoOptions:
     saccades: int = 50
     seed: int = 0
     loop_deg: float = 15.0
-    loop_cycles: int = 3
+    loop_cycles: int = 2
     loop_speed_rad_s: float = 1.5
     cycles: int = 5
     inverse_cycles: int = 5
@@ -411,6 +438,14 @@ def _profile(options: DemoOptions, bag: Path, overrides: dict[str, dict], exclud
     return profile
 
 
+def _wait_for_recorder(conductor: Conductor, profile: Profile) -> None:
+    """:meth:`Conductor.wait_for_recorder` on the profile's ROS nodes and its recorder's exclusions."""
+    recorder = profile.node(RECORDER_NODE)
+    exclude = set(recorder.parameters.get("exclude", DEFAULT_EXCLUDE))
+    conductor.wait_for_recorder([(n.name, "/" + n.namespace.strip("/")) for n in profile.nodes
+                                 if n.ros_args and n.name != RECORDER_NODE], exclude)
+
+
 def _timing(runner: GraphRunner, conductor: Conductor, began_s: float) -> dict:
     """CPU seconds per wall second of each node so far, and the simulated seconds per wall second."""
     wall = time.monotonic() - began_s
@@ -428,9 +463,6 @@ def _timing_line(timing: dict) -> str:
 
 def run_six_cable(options: DemoOptions, log: Callable[[str], None]) -> dict:
     models = PlantModels(load_description())
-    targets = saccade_walk(lambda target: models.equilibrium(target).feasible, options.saccades, 5.0, 40.0,
-                           options.seed)
-    loop_times, loop_commands = closed_loop_knots(models, options.loop_deg, options.loop_speed_rad_s)
     bag = options.out / "six_cable_bag"
     profile = _profile(options, bag, {"recorder": {"metadata": ["profile=sim", "experiment=six_cable",
                                                                 f"min_tension_n={models.model.min_tension_n:g}"]},
@@ -438,8 +470,13 @@ def run_six_cable(options: DemoOptions, log: Callable[[str], None]) -> dict:
     result = {"bag": str(bag), "refusals": {}, "loop_return_error_deg": [], "loop_vision_torsion_error_deg": []}
     with GraphRunner(profile, log_dir=options.out / "logs_six_cable", sink=lambda line: None) as runner:
         began = time.monotonic()
+        # While the nodes start: the programme (the walk's targets, each checked for a feasible equilibrium).
+        targets = saccade_walk(lambda target: models.equilibrium(target).feasible, options.saccades, 5.0, 40.0,
+                               options.seed)
+        loop_times, loop_commands = closed_loop_knots(models, options.loop_deg, options.loop_speed_rad_s)
         conductor = Conductor(not options.real_time, 1.0 / options.camera_rate_hz)
         try:
+            _wait_for_recorder(conductor, profile)
             conductor.wait_for_graph()
             conductor.wait_for_planner()
             log(f"six-cable graph up: {', '.join(runner.alive())}")
@@ -496,6 +533,7 @@ def run_nori(options: DemoOptions, log: Callable[[str], None]) -> dict:
         began = time.monotonic()
         conductor = Conductor(not options.real_time, 1.0 / options.camera_rate_hz)
         try:
+            _wait_for_recorder(conductor, profile)
             conductor.wait_for_graph()
             log(f"Nori graph up: {', '.join(runner.alive())}")
             conductor.spin_until(conductor.settled, 30.0, "Nori's eye to rest")
@@ -525,6 +563,10 @@ def run_nori(options: DemoOptions, log: Callable[[str], None]) -> dict:
 
 
 def analyse(bag: str, out: Path) -> dict:
+    # Imported here: scipy.stats and matplotlib cost seconds that the graphs' start should not wait for.
+    from eye_bringup.analysis import analyze, summary_lines
+    from eye_bringup.report import write_report
+
     report = analyze(bag)
     paths = write_report(report, out)
     return {"html": str(paths["html"]), "json": str(paths["json"]), "summary": summary_lines(report.sections),
@@ -547,6 +589,15 @@ def _run_in_domain(run: Callable[[DemoOptions, Callable[[str], None]], dict], op
         return run(options, _logger(began))
     finally:
         rclpy.try_shutdown()
+
+
+def _run_and_analyse(run: Callable[[DemoOptions, Callable[[str], None]], dict], options: DemoOptions,
+                     domain_id: int | None, began: float, what: str, report_dir: str) -> dict:
+    """:func:`_run_in_domain`, then the bag's analysis and report in ``options.out / report_dir``."""
+    result = _run_in_domain(run, options, domain_id, began)
+    _logger(began)(f"analysing {what} bag")
+    result["analysis"] = analyse(result["bag"], options.out / report_dir)
+    return result
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -577,17 +628,15 @@ def main(argv: list[str] | None = None) -> int:
     # waits on its messages most of the time, and the other uses the cores meanwhile.
     nori_domain = (int(os.environ.get("ROS_DOMAIN_ID", "0")) + 1) % 233
     with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
-        nori_run = pool.submit(_run_in_domain, run_nori, options, nori_domain, began)
-        six_cable = _run_in_domain(run_six_cable, options, None, began)
-        log("analysing the six-cable bag")
-        six_cable["analysis"] = analyse(six_cable["bag"], options.out / "report_six_cable")
+        nori_run = pool.submit(_run_and_analyse, run_nori, options, nori_domain, began, "Nori's", "report_nori")
+        six_cable = _run_and_analyse(run_six_cable, options, None, began, "the six-cable", "report_six_cable")
         nori = nori_run.result()
-    log("analysing Nori's bag")
-    nori["analysis"] = analyse(nori["bag"], options.out / "report_nori")
     both = lambda k: (f"six-cable {six_cable['analysis']['summary'][k].split(': ', 1)[1]}; "
                       f"Nori {nori['analysis']['summary'][k].split(': ', 1)[1]}")
     summary = six_cable["analysis"]["summary"][:4] + [f"vision torsion error: {both(4)}", f"timing: {both(5)}"]
     document = {"elapsed_s": time.monotonic() - began, "summary": summary, "six_cable": six_cable, "nori": nori}
+    from eye_bringup.report import jsonable
+
     (options.out / "demo.json").write_text(json.dumps(jsonable(document), indent=1))
     print()
     print(f"bags:    {six_cable['bag']}  {nori['bag']}")

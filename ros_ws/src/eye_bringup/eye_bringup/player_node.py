@@ -17,7 +17,8 @@ Parameters (all fixed once the node runs):
   are played only when named here, so that a bag replayed beside a live robot cannot move it.
   ``publish_clock`` (bool), ``clock_rate_hz`` (double): simulated time.
   ``wait_for_subscribers_s`` (double): before starting, wait up to this long
-  until every played topic has a subscriber (0: start at once).
+  until every played topic has a subscriber (0: start at once), then
+  :data:`DDS_MATCH_SETTLE_S` more.
   ``exit_when_done`` (bool): stop the node when playback ends (not with ``loop``).
 """
 
@@ -36,7 +37,7 @@ from rosgraph_msgs.msg import Clock
 
 from eye_bringup.bag import BagError, BagReader, is_command_topic
 from eye_bringup.topic_monitor import message_type
-from eye_bringup.ros_interop import from_bag_qos, string_array_parameter
+from eye_bringup.ros_interop import DDS_MATCH_SETTLE_S, from_bag_qos, string_array_parameter
 from eye_description.node_main import spin_node
 
 
@@ -100,6 +101,7 @@ class Player(Node):
         deadline = time.monotonic() + self._wait_s
         while not self._stop.is_set() and time.monotonic() < deadline:
             if all(p.get_subscription_count() > 0 for p in self._topic_publishers.values()):
+                self._stop.wait(DDS_MATCH_SETTLE_S)
                 return
             self._stop.wait(0.05)
         missing = [t for t, p in self._topic_publishers.items() if p.get_subscription_count() == 0]
