@@ -3,9 +3,11 @@
 Namespace A ("the robot PC") runs the plant and the driver, namespace B ("the vision PC") the torsion
 estimator and the planner; a veth pair joins them (10.231.x.1 and .2), and Fast DDS is held to UDP
 (``FASTDDS_BUILTIN_TRANSPORTS=UDPv4``) so that nothing crosses through shared memory, as nothing can
-between two machines. With the profiles' default (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) neither
-side discovers the other; with the opt-in (``eye-graph --discovery-range SUBNET --static-peer <other>``)
-a target sent from B is planned in B and executed in A: the plant's eye ends at the target.
+between two machines. With the profiles' default (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) the two
+sides' nodes never meet (the planner never has the plant's eye state), though a host that opts in itself
+and names the robot's address still reaches the robot's nodes; with the opt-in on both sides
+(``eye-graph --discovery-range SUBNET --static-peer <other>``) a target sent from B is planned in B and
+executed in A: the plant's eye ends at the target.
 
 Needs root and ``ip netns`` (skipped otherwise).
 """
@@ -30,6 +32,7 @@ PROBE = textwrap.dedent('''
     """Runs inside a namespace: which of the graph's nodes it sees, and (with --saccade) one saccade."""
     import json, math, sys, time
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
     from eye_bringup.demo import Conductor
     from eye_controller.targets import TorsionRule, direction_from_angles
 
@@ -37,15 +40,25 @@ PROBE = textwrap.dedent('''
     # (/clock), so that the planner finds the eye state at that stamp.
     rclpy.init(args=["--ros-args", "-p", "use_sim_time:=true"] if "--saccade" in sys.argv else None)
     conductor = Conductor()
+    planner_status = []
+    conductor.create_subscription(DiagnosticArray, "/diagnostics", lambda message: planner_status.extend(
+        status.message for status in message.status if status.name == "saccade_planner: counts"), 10)
     mine, theirs, seconds = sys.argv[1].split(","), sys.argv[2].split(","), float(sys.argv[3])
     # Spun by its own executor only: rclpy.spin_once(conductor) would move it to the global executor.
     try:
         conductor.spin_until(lambda: set(mine) <= set(conductor.get_node_names()), 90.0, "this side's nodes")
     except TimeoutError:
         pass  # reported below as a missing node
-    conductor.spin_for(seconds)  # time for the other side to be discovered, if it can be
+    if "--saccade" in sys.argv:  # the other side must come: wait for it
+        try:
+            conductor.spin_until(lambda: set(theirs) <= set(conductor.get_node_names()), seconds, "the other side")
+        except TimeoutError:
+            pass  # reported below
+    else:  # the other side must not come: give it the time it would need
+        conductor.spin_for(seconds)
     names = set(conductor.get_node_names())
-    result = {"mine": sorted(set(mine) & names), "theirs": sorted(set(theirs) & names)}
+    result = {"mine": sorted(set(mine) & names), "theirs": sorted(set(theirs) & names),
+              "planner_status": planner_status[-1] if planner_status else None}
     if "--saccade" in sys.argv:
         from scipy.spatial.transform import Rotation
         conductor.wait_for_graph(90.0)
@@ -71,6 +84,11 @@ PROBE = textwrap.dedent('''
 ''')
 
 ROBOT_NODES = ["plant_sim", "dynamixel_driver"]
+# Fast DDS announces a participant 5 times 100 ms apart when it starts, then every 3 s (its defaults:
+# InitialAnnouncementConfig, leaseDuration_announcementperiod). Once a probe sees its own side's nodes, a node of
+# the other side that could be reached has announced itself to it at least once within one period and a margin.
+ANNOUNCEMENT_PERIOD_S = 3.0
+UNSEEN_AFTER_S = ANNOUNCEMENT_PERIOD_S + 1.0
 VISION_NODES = ["torsion_estimator", "saccade_planner"]
 
 
@@ -111,12 +129,17 @@ def start(namespace: str, arguments: list[str], log: Path, env: dict[str, str]) 
                             stderr=subprocess.STDOUT, env=env)
 
 
-def probe(namespace: str, script: Path, env: dict[str, str], mine, theirs, seconds: float, *extra: str) -> dict:
-    done = subprocess.run(["ip", "netns", "exec", namespace, sys.executable, str(script), ",".join(mine),
-                           ",".join(theirs), str(seconds), *extra], capture_output=True, text=True, env=env,
-                          timeout=300)
-    assert done.returncode == 0, done.stdout + done.stderr
-    return json.loads(done.stdout.strip().splitlines()[-1])
+def start_probe(namespace: str, script: Path, env: dict[str, str], mine, theirs, seconds: float,
+                *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(["ip", "netns", "exec", namespace, sys.executable, str(script), ",".join(mine),
+                             ",".join(theirs), str(seconds), *extra], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+
+
+def probe_result(process: subprocess.Popen) -> dict:
+    out, err = process.communicate(timeout=300)
+    assert process.returncode == 0, out + err
+    return json.loads(out.strip().splitlines()[-1])
 
 
 def stop(process: subprocess.Popen) -> int:
@@ -140,17 +163,25 @@ def test_vision_on_a_second_machine_only_with_the_explicit_opt_in(two_machines, 
         graphs[side] = start(two_machines[side][0], [str(Path(sys.executable).parent / "eye-graph"), "sim", "--only",
                                                      *nodes, *network], tmp_path / f"{side}.log", env)
     try:
-        probe_env = {**env, "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET" if opt_in else "LOCALHOST"}
         if opt_in:
-            probe_env["ROS_STATIC_PEERS"] = two_machines["robot"][1]
-            seen = probe(two_machines["vision"][0], script, probe_env, VISION_NODES, ROBOT_NODES, 5.0, "--saccade")
+            probe_env = {**env, "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "ROS_STATIC_PEERS": two_machines["robot"][1]}
+            seen = probe_result(start_probe(two_machines["vision"][0], script, probe_env, VISION_NODES, ROBOT_NODES,
+                                            90.0, "--saccade"))
             print(f"vision side: {seen}")
             assert seen["theirs"] == sorted(ROBOT_NODES) and seen["accepted"] == "true"
             assert seen["final_error_deg"] < 1.0
         else:
-            for side, mine, theirs in (("vision", VISION_NODES, ROBOT_NODES), ("robot", ROBOT_NODES, VISION_NODES)):
-                seen = probe(two_machines[side][0], script, probe_env, mine, theirs, 8.0)
-                assert seen == {"mine": sorted(mine), "theirs": []}, (side, seen)
+            # The probe opts in (SUBNET, the robot's address as a static peer), and so reaches the robot's nodes:
+            # LOCALHOST only stops a node from looking for other machines, it still answers one that names its host
+            # (ROS 2's discovery table). What is checked is that the graphs' own nodes never met: the planner, still
+            # heard by the probe, never had the plant's eye state (discovery works both ways: had either of the two
+            # found the other, they would have matched).
+            probe_env = {**env, "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "ROS_STATIC_PEERS": two_machines["robot"][1]}
+            seen = probe_result(start_probe(two_machines["vision"][0], script, probe_env, VISION_NODES, ROBOT_NODES,
+                                            UNSEEN_AFTER_S))
+            print(f"vision side, the probe opted in: {seen}")
+            assert seen["mine"] == sorted(VISION_NODES) and seen["theirs"] == sorted(ROBOT_NODES)
+            assert seen["planner_status"] == "waiting for the eye state on eye/orientation"
     finally:
         codes = {side: stop(process) for side, process in graphs.items()}
     logs = {side: (tmp_path / f"{side}.log").read_text() for side in graphs}
