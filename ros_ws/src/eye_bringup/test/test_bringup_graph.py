@@ -276,7 +276,7 @@ def test_cli_stops_the_graph_on_sigint_with_exit_code_zero(tmp_path, wait_for, r
         assert bag.topics["/eye/motor_states"].count > 0
 
 
-def test_respawn_follows_a_crash_never_a_clean_exit_and_gives_up_after_n_a_minute():
+def test_respawn_follows_a_crash_never_a_clean_exit_and_gives_up_after_n_a_minute(tmp_path, monkeypatch):
     from eye_bringup.graph import respawn_decision
 
     assert respawn_decision("driver", 0, [], 100.0, 3) == (False, "driver exited cleanly (code 0): not respawned")
@@ -286,12 +286,21 @@ def test_respawn_follows_a_crash_never_a_clean_exit_and_gives_up_after_n_a_minut
     assert not again and why.startswith("GIVING UP on driver: it crashed (code 1) after 3 respawns within 60 s")
     assert respawn_decision("driver", 1, [10.0, 60.0, 70.0], 100.0, 3)[0]  # the first one is a minute old
 
-    def program(name, arguments):  # plain programs that end at once: eye-bag --help exits 0, info of no bag 1
-        return {"name": name, "package": "eye_bringup", "executable": "eye-bag", "arguments": arguments,
-                "ros_args": False, "respawn": True, "respawn_delay_s": 0.0, "respawn_max_per_minute": 2}
+    # Two programs that end at once, installed the way ros2 run finds them (AMENT_PREFIX_PATH/lib/<package>):
+    # one exits 0, the other 1.
+    programs = tmp_path / "lib" / "respawn_test"
+    programs.mkdir(parents=True)
+    for executable, code in (("exits_cleanly", 0), ("crashes", 1)):
+        (programs / executable).write_text(f"#!/bin/sh\nexit {code}\n")
+        (programs / executable).chmod(0o755)
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(tmp_path))
 
-    profile = parse_profile({"profile": "respawn", "nodes": [program("clean", ["--help"]),
-                                                             program("crashing", ["info", "/no/such/bag"])]})
+    def program(name, executable):
+        return {"name": name, "package": "respawn_test", "executable": executable, "ros_args": False,
+                "respawn": True, "respawn_delay_s": 0.0, "respawn_max_per_minute": 2}
+
+    profile = parse_profile({"profile": "respawn", "nodes": [program("clean", "exits_cleanly"),
+                                                             program("crashing", "crashes")]})
     sink = Lines()
     runner = GraphRunner(profile, sink=sink)
     runner.start()
