@@ -85,11 +85,21 @@ class Operator:
         self.context.try_shutdown()
 
 
-@pytest.fixture
+@pytest.fixture(scope="module")
 def operator():
-    operator = Operator(tension_monitor=False)  # the in-process fake motors carry no cable here
+    """One driver node (the robot's defaults, on the in-process fake bus) for every test here; each test starts
+    and ends with no fault latched and no plan."""
+    operator = Operator()
+    operator.spin_until(lambda: len(operator.states) > 5, "motor states")
     yield operator
     operator.close()
+
+
+@pytest.fixture(autouse=True)
+def idle(operator):
+    assert operator.driver.driver.fault is None and operator.driver.plan is None
+    yield
+    assert operator.driver.driver.fault is None
 
 
 def sr_status(operator):
@@ -100,7 +110,6 @@ def test_a_hardware_error_drops_the_plan_and_only_the_operator_clears_it(operato
     """Reboot refused while a plan runs; an overload on SR during the plan drops the plan (the motors stop
     following it), /diagnostics goes ERROR at once naming SR and the port; the reset is refused while SR reports
     the overload; after the operator's reboot (allowed now: the plan is gone) the reset clears the fault."""
-    operator.spin_until(lambda: len(operator.states) > 5, "motor states")
     assert operator.driver.driver.config.mode.value == "current_based_position"  # the description's tension cap
     operator.send_plan(operator.now_s() + 0.1, 0.4, 4.0)  # 0.1 rad/s
     operator.spin_until(lambda: operator.driver.plan is not None, "the plan")
@@ -117,9 +126,9 @@ def test_a_hardware_error_drops_the_plan_and_only_the_operator_clears_it(operato
     assert bus.level == b"\x02" and "SR" in bus.message and "port fake" in bus.message, bus.message
     sr = sr_status(operator)
     assert sr.level == b"\x02" and "overload" in sr.message and sr.hardware_id == "dynamixel id 3 on fake"
-    held = [state.position[0] for state in operator.states[-1:]]
-    operator.spin_until(lambda: len(operator.states) > len(held) + 40, "states while faulted", 10.0)
-    assert abs(operator.states[-1].position[0] - held[0]) < 0.01  # MR holds: the plan (to 0.4 rad) is gone
+    held, count = operator.states[-1].position[0], len(operator.states)
+    operator.spin_until(lambda: len(operator.states) > count + 40, "40 states while faulted", 10.0)
+    assert abs(operator.states[-1].position[0] - held) < 0.01  # MR holds: the plan (to 0.4 rad) is gone
     operator.send_plan(operator.now_s() + 0.1, 0.4, 4.0)  # refused while faulted
     operator.spin_until(lambda: operator.driver.driver.counts["rejected_faulted"] >= 1, "the plan refused")
     assert operator.driver.plan is None
@@ -136,7 +145,6 @@ def test_a_hardware_error_drops_the_plan_and_only_the_operator_clears_it(operato
 
 
 def test_a_silent_motor_is_published_as_nan_and_latches_after_its_misses(operator):
-    operator.spin_until(lambda: len(operator.states) > 5, "motor states")
     bus = operator.driver.fake_bus
     bus.faults = dataclasses.replace(bus.faults, mute_ids=frozenset({3}))
     operator.spin_until(lambda: math.isnan(operator.states[-1].position[SR]), "NaN for SR")
@@ -154,27 +162,28 @@ def test_a_silent_motor_is_published_as_nan_and_latches_after_its_misses(operato
     operator.spin_until(lambda: math.isfinite(operator.states[-1].position[SR]), "SR's state again")
 
 
-def test_plan_stamps_are_checked_against_the_clock_and_the_tension_limit_against_the_description():
+def test_plan_stamps_are_checked_against_the_clock_and_the_tension_limit_against_the_description(operator):
     """A plan due 1 s ago (beyond the 0.1 s tolerance) or 100 s ahead (beyond 10 s) is refused and counted; one
     due now is taken. max_tension_n can be lowered at run time, never raised past the description's maximum."""
-    operator = Operator()
-    try:
-        operator.spin_until(lambda: len(operator.states) > 5, "motor states")
-        operator.send_plan(operator.now_s() - 1.0, 0.1, 1.0)
-        operator.send_plan(operator.now_s() + 100.0, 0.1, 1.0)
-        operator.spin_until(lambda: operator.driver.plan_starts["stale"] == 1 and
-                            operator.driver.plan_starts["ahead"] == 1, "the refused plans")
-        assert operator.driver.plan is None and operator.driver.driver.counts["rejected_trajectory"] == 2
-        operator.send_plan(operator.now_s() + 0.5, 0.1, 1.0)
-        operator.spin_until(lambda: operator.driver.plan is not None, "the plan due in 0.5 s")
-        assert operator.driver.plan_starts["on_time"] == 1
+    driver = operator.driver
+    starts, rejected = dict(driver.plan_starts), driver.driver.counts["rejected_trajectory"]
+    operator.send_plan(operator.now_s() - 1.0, 0.0, 1.0)
+    operator.send_plan(operator.now_s() + 100.0, 0.0, 1.0)
+    operator.spin_until(lambda: driver.plan_starts["stale"] == starts["stale"] + 1 and
+                        driver.plan_starts["ahead"] == starts["ahead"] + 1, "the refused plans")
+    assert driver.plan is None and driver.driver.counts["rejected_trajectory"] == rejected + 2
+    operator.send_plan(operator.now_s() + 0.5, 0.0, 1.0)
+    operator.spin_until(lambda: driver.plan is not None, "the plan due in 0.5 s")
+    assert driver.plan_starts["on_time"] == starts["on_time"] + 1
+    driver.plan = None
 
-        maximum = load_description().cables.max_tension_n
-        monitor = operator.driver.driver.tension_monitor
-        assert not operator.driver.set_parameters([Parameter("max_tension_n", value=maximum + 1.0)])[0].successful
+    maximum = load_description().cables.max_tension_n
+    monitor = driver.driver.tension_monitor
+    try:
+        assert not driver.set_parameters([Parameter("max_tension_n", value=maximum + 1.0)])[0].successful
         assert monitor.limits.max_tension_n == maximum
-        assert operator.driver.set_parameters([Parameter("max_tension_n", value=maximum / 2)])[0].successful
+        assert driver.set_parameters([Parameter("max_tension_n", value=maximum / 2)])[0].successful
         assert monitor.limits.max_tension_n == maximum / 2
-        assert operator.driver.driver.config.tension_limits.max_tension_n == maximum / 2
+        assert driver.driver.config.tension_limits.max_tension_n == maximum / 2
     finally:
-        operator.close()
+        driver.set_parameters([Parameter("max_tension_n", value=maximum)])

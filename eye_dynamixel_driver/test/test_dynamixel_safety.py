@@ -422,7 +422,7 @@ def test_over_the_pty_an_unplugged_adapter_is_survived_and_reconnected(pty_bus):
 def test_a_partial_torque_off_leaves_the_watchdog_armed_where_torque_may_be_on():
     """Motor 2 obeys writes but never answers (a broken return line): its torque-off cannot be confirmed, so the
     driver's view keeps it on and shutdown leaves its watchdog armed; the others read back off and are disarmed."""
-    bus, _, driver = fake_driver()
+    bus, _, driver = fake_driver(EmulatedClock())  # its unanswered reads cost the SDK's timeouts in emulated time
     driver.bring_up()
     bus.faults.mute_ids = frozenset({2})
     with pytest.raises(DriverError, match=r"torque still on, or unknown, for IDs \[2\]"):
