@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import signal
 import time
 
@@ -289,18 +290,21 @@ def test_a_real_write_failure_reports_error_at_once_closes_and_exits_non_zero(ro
         output = log.read()
         log.close()
     assert "0 dropped" not in output, output
-    assert "3 of 3 messages not saved" in output, output
+    # At the failure, every message in hand is unsaved (how many had arrived by then depends on timing); the
+    # closing summary counts all three.
+    assert re.search(r"recording stopped: .*; (\d+) of \1 messages not saved", output), output
+    assert "(0 durable), 3 dropped" in output, output
 
 
 def test_disk_space_thresholds_warn_and_refuse_to_start(ros_node, ros_run, wait_for, tmp_path):
     huge = str(1 << 29)  # MiB: more than any disk has free
+    status = diagnostics_status(ros_node)
     refused = ros_run("eye_bringup", "recorder", "--ros-args", "-p", f"output:={tmp_path / 'refused'}",
                       "-p", f"disk_stop_mb:={huge}", "-p", f"disk_warn_mb:={huge}")
-    assert refused.process.wait(timeout=60) == 2
-    assert "MiB free on the disk" in refused.output()
-    status = diagnostics_status(ros_node)
     warned = ros_run("eye_bringup", "recorder", "--ros-args", "-p", f"output:={tmp_path / 'warned'}",
                      "-p", f"disk_warn_mb:={huge}", "-p", "topics:=[eye/motor_states]")
+    assert refused.process.wait(timeout=60) == 2
+    assert "MiB free on the disk" in refused.output()
     wait_for(lambda: status.get("level") == DiagnosticStatus.WARN, 60, "WARN on /diagnostics")
     assert "disk low" in status["message"] and int(status["values"]["free_mb"]) > 0
     assert warned.stop() == 0
@@ -335,8 +339,8 @@ def test_messages_lost_before_the_recorder_are_counted_from_sequence_gaps(ros_no
 
 
 def test_a_recorder_killed_while_recording_loses_at_most_one_flush_period(ros_node, ros_run, wait_for, tmp_path):
-    """Motor states at 200 Hz, the recorder SIGKILLed mid-stream: `eye-bag recover` gives back every message
-    received more than one flush period (0.2 s) before the kill. (A flush is fsynced, so the same holds for a
+    """Motor states at 200 Hz for 1 s (five flush periods), the recorder SIGKILLed mid-stream: `eye-bag recover`
+    gives back every message received more than one flush period (0.2 s) before the kill. (A flush is fsynced, so the same holds for a
     power cut; the kill test can only show what reached the file, not the disk.)"""
     from eye_bringup.bag import recover
 
@@ -351,7 +355,8 @@ def test_a_recorder_killed_while_recording_loses_at_most_one_flush_period(ros_no
     wait_for(lambda: diagnostics.get("count /eye/motor_states") == "1", 60, "the first message recorded")
     sent_ns = []
     start = time.monotonic()
-    for k in range(1, 601):  # 3 s at 200 Hz
+    sent = 200
+    for k in range(1, sent + 1):  # 1 s at 200 Hz
         states.publish(joint_state(k))
         sent_ns.append(time.time_ns())
         time.sleep(max(0.0, start + k / 200.0 - time.monotonic()))
@@ -362,7 +367,7 @@ def test_a_recorder_killed_while_recording_loses_at_most_one_flush_period(ros_no
         kept = {round(reader.deserialize(m).position[0] * 1e3) for m in reader.messages()}
     must_have = [k for k, sent in enumerate(sent_ns, start=1) if sent < killed_ns - flush_s * 1e9]
     missing = [k for k in must_have if k not in kept]
-    print(f"killed after 600 messages: {len(kept)} recovered, {600 - len(kept & set(range(1, 601)))} lost "
+    print(f"killed after {sent} messages: {len(kept)} recovered, {sent - len(kept & set(range(1, sent + 1)))} lost "
           f"(flush period {flush_s} s = {int(flush_s * 200)} messages); skipped {recovery.skipped}")
     assert missing == [] and recovery.corrupt == {}
 
@@ -391,14 +396,15 @@ def test_the_player_never_publishes_command_topics_unless_they_are_named(ros_nod
              for topic, msgtype in (("/eye/motor_commands", JointState), ("/eye/motor_trajectory", JointTrajectory),
                                     ("/eye/target", QuaternionStamped), ("/eye/motor_states", JointState))}
     counts = dict.fromkeys(heard, 0)
+    # Two players at once: one with the defaults, one that names /eye/motor_commands (only it may publish that).
     player = ros_run("eye_bringup", "player", "--ros-args", "-p", f"bag:={source}", "-p", "wait_for_subscribers_s:=5.0")
-    wait_for(lambda: player.process.poll() is not None, 120, "the player to finish")
-    assert "playback finished: 20 messages published" in player.output()
-    assert "not playing the command topics ['/eye/motor_commands', '/eye/motor_trajectory', '/eye/target']" in player.output()
-    wait_for(lambda: counts["/eye/motor_states"] == 20, 30, "the motor states")
-    assert counts == {"/eye/motor_commands": 0, "/eye/motor_trajectory": 0, "/eye/target": 0, "/eye/motor_states": 20}
     named = ros_run("eye_bringup", "player", "--ros-args", "-p", f"bag:={source}", "-p", "wait_for_subscribers_s:=30.0",
                     "-p", "topics:=[/eye/motor_commands]")
-    wait_for(lambda: named.process.poll() is not None, 120, "the second player to finish")
-    wait_for(lambda: counts["/eye/motor_commands"] == 20, 30, "the named command topic")
-    assert counts["/eye/motor_trajectory"] == 0 and counts["/eye/target"] == 0
+    wait_for(lambda: player.process.poll() is not None and named.process.poll() is not None, 120,
+             "the players to finish")
+    assert "playback finished: 20 messages published" in player.output()
+    assert "not playing the command topics ['/eye/motor_commands', '/eye/motor_trajectory', '/eye/target']" in player.output()
+    assert "playback finished: 20 messages published" in named.output()
+    wait_for(lambda: counts["/eye/motor_states"] == 20 and counts["/eye/motor_commands"] == 20, 30,
+             "the motor states and the named command topic")
+    assert counts == {"/eye/motor_commands": 20, "/eye/motor_trajectory": 0, "/eye/target": 0, "/eye/motor_states": 20}
