@@ -162,7 +162,13 @@ def wall_clock_cycles(driver, seconds, on_cycle=None):
         time.sleep(max(0.0, next_cycle - time.monotonic()))
 
 
-def hardware_error_during_a_plan(driver, bus, inject_after_s=0.25):
+INJECT_AFTER_S = 0.05
+"""How far into its 1 s plan the overload is raised (10 cycles: the plan is under way)."""
+CYCLES_AFTER_S = 0.15
+"""How long the cycles go on after it: the reaction comes within a cycle or two, then the holds are checked."""
+
+
+def hardware_error_during_a_plan(driver, bus, inject_after_s=INJECT_AFTER_S):
     """A 1 s plan runs; an overload appears on motor 3 mid-plan. Returns (error time, goals written after)."""
     now = time.monotonic()
     plan = MotorPlan.build(MUSCLES, now + 0.05, [0.0, 1.0], [[0.0] * 6, [0.4] * 6], known_joints=MUSCLES)
@@ -177,7 +183,7 @@ def hardware_error_during_a_plan(driver, bus, inject_after_s=0.25):
             injected.append(time.monotonic())
 
     driver.written_goals = []
-    wall_clock_cycles(driver, 0.6, run_plan)
+    wall_clock_cycles(driver, 0.05 + inject_after_s + CYCLES_AFTER_S, run_plan)
     return injected[0], [(t, p) for t, p, _ in driver.written_goals if t > injected[0]]
 
 
@@ -298,26 +304,27 @@ def test_over_the_pty_a_hardware_error_during_a_plan_gets_the_same_reaction(pty_
             sample = plan.sample(t)
             if sample is not None and driver.fault is None:
                 driver.command(MUSCLES, sample[0])
-            if not signalled and t >= plan.start_s + 0.25:
+            if not signalled and t >= plan.start_s + INJECT_AFTER_S:
                 os.kill(process.pid, signal.SIGUSR1)
                 signalled.append(t)
 
         driver.written_goals = []
-        wall_clock_cycles(driver, 0.6, run_plan)
+        wall_clock_cycles(driver, 0.05 + INJECT_AFTER_S + CYCLES_AFTER_S, run_plan)
         log.seek(0)
         injected = [float(line.split()[0]) for line in log.read().splitlines() if "overload raised" in line][trial]
         goals_after = [(t, p) for t, p, _ in driver.written_goals if t > injected]
         fault = driver.fault
         assert fault is not None and fault.kind == "hardware_error" and fault.ids == (3,) and "cable SR" in fault.message
         detection, reaction = fault.detected_s - injected, fault.reacted_s - injected
-        starts = [t for t, _, _ in driver.written_goals]
+        # The cycles' own goal writes (the reaction's hold write, between detection and reaction, is not one).
+        starts = [t for t, _, _ in driver.written_goals if not fault.detected_s <= t <= fault.reacted_s]
         cycle_s = float(np.median(np.diff(starts[:40])))
         print(f"hardware error over the pty: detected after {detection * 1e3:.1f} ms, reaction after "
               f"{reaction * 1e3:.1f} ms (cycles of {cycle_s * 1e3:.1f} ms)")
         assert 0.0 <= detection <= reaction
         # Seen by the first cycle that started after the error, and answered in that same cycle.
         later = [t for t in starts if t > injected]
-        assert len(later) < 2 or fault.reacted_s <= later[1]
+        assert len(later) >= 2 and fault.reacted_s <= later[1]
         held = [p for t, p in goals_after if t >= fault.reacted_s]
         assert held and all(p == held[0] for p in held)
         assert not driver.command(MUSCLES, [0.0] * 6).accepted
