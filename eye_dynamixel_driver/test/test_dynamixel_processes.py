@@ -305,10 +305,10 @@ def test_after_sigkill_the_bus_watchdog_stops_the_motors(ros_run, fake_pty, prob
     trips = {}
     pattern = re.compile(r"^(\d+\.\d+) ID (\d): bus watchdog tripped after ([\d.]+) ms")
 
-    def collect():
+    def collect():  # the trips after the kill (a loaded machine may have tripped one during bring-up)
         for line in bus.output().splitlines():
             match = pattern.match(line)
-            if match:
+            if match and float(match[1]) > killed_at:
                 trips[int(match[2])] = (float(match[1]), float(match[3]))
         return len(trips) == 6
 
@@ -324,7 +324,13 @@ def test_after_sigkill_the_bus_watchdog_stops_the_motors(ros_run, fake_pty, prob
     for trip_time, silence_ms in trips.values():
         assert watchdog_s * 1e3 <= silence_ms <= (watchdog_s + tolerance_s) * 1e3
         assert trip_time - killed_at <= watchdog_s + tolerance_s
-    time.sleep(0.3)  # let the motors brake
+    # Let the motors brake for 0.3 s of their own time (Realtime Tick, ms): on a loaded machine eye-bus's motor
+    # model runs in slow motion, behind the wall clock.
+    tripped_tick = read_registers(path, "realtime_tick", ids=[1])[0]
+    deadline = time.monotonic() + 30
+    while (read_registers(path, "realtime_tick", ids=[1])[0] - tripped_tick) % 32768 < 300:
+        assert time.monotonic() < deadline, "eye-bus's motors stopped advancing"
+        time.sleep(0.05)
     assert read_registers(path, "bus_watchdog") == [BUS_WATCHDOG_TRIPPED] * 6
     assert read_registers(path, "present_velocity") == [0] * 6
     positions = read_registers(path, "present_position")
