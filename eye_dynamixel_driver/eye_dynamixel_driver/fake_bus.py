@@ -33,7 +33,7 @@ import dynamixel_sdk
 import numpy as np
 
 from eye_description.description import load_description
-from eye_plant_sim.motor import MotorBank
+from eye_plant_sim.motor import CONTROL_PERIOD_S, MotorBank
 
 from .control_table import BAUD_RATES_BPS, ITEMS, HardwareError
 from .fake_device import FakeXM430
@@ -42,15 +42,15 @@ from .protocol import (BROADCAST_ID, CrcMismatch, Instruction, Packet, PacketRea
 from . import units
 
 BITS_PER_BYTE = 10  # start bit, 8 data bits, stop bit
-CONTROL_PERIOD_S = 1e-3
 MAX_READ_WAIT_S = 0.05
+"""Longest a FakePortHandler read sleeps for bytes in flight (a late reply is waited for by polling)."""
 SLEEP_OVERSHOOT_S = 1e-4
 """How late time.sleep typically wakes on Linux; shorter waits are spun, not slept."""
-"""Longest a FakePortHandler read sleeps for bytes in flight (a late reply is waited for by polling)."""
 MAX_ADVANCE_S = 5e-3
-"""Most motor time simulated per host read or write: the motor model may fall behind the clock on a
-loaded machine (slow motion) but never makes the bus wait long for it."""
-"""The XM430 firmware control period assumed by the motor model (eye_plant_sim.motor)."""
+"""Most motor time simulated per host read or write on the wall clock: the motor model may fall behind the
+clock on a loaded machine (slow motion) but never makes the bus wait long for it. On an :class:`EmulatedClock`
+nothing waits for the host's CPU, so the motors always catch up with the clock (a host stall there is a stall
+of the host, not of the motors)."""
 
 
 def by_joint(names, values, joint_names, what: str = "effort") -> np.ndarray:
@@ -187,6 +187,7 @@ class FakeBus:
         self.step_motors = step_motors
         self._handlers = {code: handler for code, handler in _HANDLERS.items() if code not in set(unsupported_instructions)}
         self.step_on_io = True
+        self._max_advance_s = None if isinstance(clock, EmulatedClock) else MAX_ADVANCE_S
         #: Keep the motors' motion of each advance in :attr:`motion` (a lockstep driver hands it to the plant).
         self.record_motion = False
         self.motion: Motion | None = None
@@ -217,7 +218,7 @@ class FakeBus:
         """The host puts ``data`` on the bus; return the number of bytes taken."""
         now = self.clock()
         if self.step_on_io:
-            self.advance(now, MAX_ADVANCE_S)
+            self.advance(now, self._max_advance_s)
             now = self.clock()  # the packet is handled after the emulator's own work
         else:
             self._check_watchdogs(now)  # a trip happens before the packet that comes too late
@@ -237,14 +238,14 @@ class FakeBus:
         """Bytes the host can read now."""
         now = self.clock()
         if self.step_on_io:
-            self.advance(now, MAX_ADVANCE_S)
+            self.advance(now, self._max_advance_s)
         return sum(self._ready(chunk, now) for chunk in self._out)
 
     def read(self, size: int) -> bytes:
         """Up to ``size`` of the bytes that have reached the host by now."""
         now = self.clock()
         if self.step_on_io:
-            self.advance(now, MAX_ADVANCE_S)
+            self.advance(now, self._max_advance_s)
         out = bytearray()
         while self._out and len(out) < size:
             chunk = self._out[0]

@@ -45,7 +45,9 @@ from eye_description.description import MotorSpec
 
 _MAX_SUBSTEP_S = 2.5e-4
 _EXTENDED_LIMIT_RAD = 256 * 2.0 * math.pi
-_CONTROL_PERIOD_S = 1e-3
+CONTROL_PERIOD_S = 1e-3
+"""The XM430's control period assumed by the model, s: the firmware's loops update their output once per period
+(the e-manual's gains are per period: KPD = D/16, KPI = I/65536, KVI = I/65536), held in between."""
 
 
 class OperatingMode(enum.IntEnum):
@@ -80,12 +82,30 @@ def back_emf_matching_d_gain(spec: MotorSpec) -> float:
 
 def _position_d_gain_pwm_s_per_rad(spec: MotorSpec, d_gain):
     """Position D Gain (register units) as PWM fraction per rad/s of velocity error (e-manual: KPD = D/16)."""
-    return d_gain / 16.0 * (spec.pulses_per_revolution / (2.0 * math.pi)) * _CONTROL_PERIOD_S / float(spec.pwm_limit)
+    return d_gain / 16.0 * (spec.pulses_per_revolution / (2.0 * math.pi)) * CONTROL_PERIOD_S / float(spec.pwm_limit)
 
 
 def position_gain_pwm_per_rad(spec: MotorSpec) -> float:
     """The position loop's proportional gain as PWM fraction per rad of error (e-manual: KPP = P/128 per pulse)."""
     return spec.position_p_gain / 128.0 * spec.pulses_per_revolution / (2.0 * math.pi) / float(spec.pwm_limit)
+
+
+def position_loop_current_gains(spec: MotorSpec, mode: int, position_d_gain=None) -> tuple[float, float]:
+    """The motor current the position loop draws, unsaturated: A per rad of position error, A per rad/s of speed.
+
+    ``i = kp (reference − position) − kd ω`` (the profile off, so the reference is the goal at rest; no I gain,
+    the XM430's default). Current-based position (5): the PID output read as a fraction of the stall current,
+    ``kp = KPP V/R``, ``kd = KPD V/R``. Position (3, 4): the output is a PWM and the back-EMF adds its own damping,
+    ``i = (PWM V − Kt ω) / R``: ``kd = KPD V/R + Kt/R``. ``position_d_gain``: register value (default the spec's).
+    """
+    if mode not in (OperatingMode.POSITION, OperatingMode.EXTENDED_POSITION, OperatingMode.CURRENT_BASED_POSITION):
+        raise ValueError(f"Operating Mode {mode} has no position loop")
+    stall_current_a = spec.supply_voltage_v / spec.winding_resistance_ohm
+    d_gain = spec.position_d_gain if position_d_gain is None else position_d_gain
+    kd = _position_d_gain_pwm_s_per_rad(spec, d_gain) * stall_current_a
+    if mode != OperatingMode.CURRENT_BASED_POSITION:
+        kd += spec.torque_constant_n_m_per_a / spec.winding_resistance_ohm
+    return position_gain_pwm_per_rad(spec) * stall_current_a, kd
 
 
 @dataclass(frozen=True)
@@ -149,8 +169,8 @@ class MotorBank:
     """
 
     def __init__(self, spec: MotorSpec, n: int, initial_position_rad=0.0, max_substep_s: float = _MAX_SUBSTEP_S):
-        if not 0.0 < max_substep_s <= _CONTROL_PERIOD_S:
-            raise ValueError(f"max_substep_s must be in (0, {_CONTROL_PERIOD_S}] s, got {max_substep_s!r}")
+        if not 0.0 < max_substep_s <= CONTROL_PERIOD_S:
+            raise ValueError(f"max_substep_s must be in (0, {CONTROL_PERIOD_S}] s, got {max_substep_s!r}")
         self.spec = spec
         self.n = int(n)
         #: Longest integration substep, s: 0.25 ms by default; at most the firmware's 1 ms control period.
@@ -172,9 +192,9 @@ class MotorBank:
         pwm_full = float(spec.pwm_limit)
         # PID gains in "PWM fraction per SI error" (e-manual: KPP = P/128, KPI = P/65536, KPD = P/16).
         self._kpp = position_gain_pwm_per_rad(spec)
-        self._kpi = spec.position_i_gain / 65536.0 * pulses_per_rad / pwm_full / _CONTROL_PERIOD_S
+        self._kpi = spec.position_i_gain / 65536.0 * pulses_per_rad / pwm_full / CONTROL_PERIOD_S
         self._kvp = spec.velocity_p_gain / 128.0 / spec.velocity_unit_rad_s / pwm_full
-        self._kvi = spec.velocity_i_gain / 65536.0 / spec.velocity_unit_rad_s / pwm_full / _CONTROL_PERIOD_S
+        self._kvi = spec.velocity_i_gain / 65536.0 / spec.velocity_unit_rad_s / pwm_full / CONTROL_PERIOD_S
 
     @property
     def torque_n_m(self) -> np.ndarray:
