@@ -205,11 +205,13 @@ class DriverConfig:
         values = dict(mode=ControlMode.from_register(safety.operating_mode), current_limit_a=safety.current_limit_a,
                       position_d_gain=safety.position_d_gain, safety=safety,
                       position_min_rad=safety.position_limit_min_rad, position_max_rad=safety.position_limit_max_rad,
-                      tension_model=TensionModel.from_description(description),
                       tension_limits=TensionLimits.from_description(description),
                       hardware_max_velocity_rad_s=safety.velocity_limit_rad_s,
                       max_velocity_rad_s=min(7.9, safety.velocity_limit_rad_s))
         values.update(overrides)
+        if "tension_model" not in values and values["mode"].uses_position:  # the position loop the motors run
+            values["tension_model"] = TensionModel.from_description(description, values["mode"].register,
+                                                                    values["position_d_gain"])
         return cls(**values)
 
     def __post_init__(self) -> None:
@@ -261,6 +263,9 @@ class MotorState:
     current_a: list[float]
     silent_ids: tuple[int, ...] = ()
     """Motors that did not answer this cycle: their values are NaN."""
+    sampled_s: float | None = None
+    """When the read that returned these values was sent (the motors answer with their latest control period's
+    values as the request arrives; ``stamp_s`` is when the reply was in); None: ``stamp_s``."""
     tension_n: list[float] | None = None
     """Each cable's tension estimated from its motor's current (:class:`~.safety.TensionModel`), N."""
 
@@ -816,6 +821,10 @@ class DynamixelDriver:
             self._count_result(self._current_write.txPacket())
         if config.mode.uses_position:
             self._count_result(self._position_write.txPacket())
+            if self.tension_monitor is not None:  # the goals act on the motion from now on
+                caps = ([min(abs(i), config.current_limit_a) for i in self.goal_current_a] if config.mode.uses_current
+                        else [math.inf] * len(config.ids))  # position mode: only the supply bounds the current
+                self.tension_monitor.goals_written(self.clock(), self.goal_position_rad, caps)
 
     def _step_goal(self, row: int, dt: float) -> float:
         """One row's goal after ``dt``: towards the target with bounded speed and acceleration, stopping on it."""
@@ -861,7 +870,10 @@ class DynamixelDriver:
         """
         config = self.config
         answering = self.answering_ids
+        sampled = self.clock()
         values = self._read_group_values(answering) if answering else None
+        if values is not None:
+            values, sampled = values
         if values is None:
             self._group_failures += 1
             if self._group_failures < 2 and not self.silent_ids:
@@ -899,14 +911,16 @@ class DynamixelDriver:
         return MotorState(stamp, [units.position_to_rad(p) if p is not None else nan for p in position],
                           [units.velocity_to_rad_s(values[i][1]) if i in values else nan for i in config.ids],
                           [units.current_to_a(values[i][0]) if i in values else nan for i in config.ids],
-                          silent_ids=tuple(i for i in config.ids if i not in values))
+                          silent_ids=tuple(i for i in config.ids if i not in values), sampled_s=sampled)
 
-    def _read_group_values(self, ids: tuple[int, ...]) -> dict[int, tuple[int, int, int]] | None:
-        """``{id: (current, velocity, position)}`` register values from one group read of ``ids`` (with retries)."""
+    def _read_group_values(self, ids: tuple[int, ...]) -> tuple[dict[int, tuple[int, int, int]], float] | None:
+        """``({id: (current, velocity, position)}, sent_s)``: register values from one group read of ``ids`` (with
+        retries) and when the request that returned them was sent."""
         group = self._read_group if ids == self.config.ids else self._group_of(PRESENT_BLOCK_ADDRESS,
                                                                                PRESENT_BLOCK_SIZE, ids)
         for attempt in range(self.config.retries + 1):
             fast = self.fast_sync_read_supported and attempt == 0
+            sent = self.clock()
             result = self._group_read(group, fast)
             stamp = self.clock()
             if not self._count_result(result):
@@ -931,7 +945,7 @@ class DynamixelDriver:
                 self.fast_sync_read_supported = False
                 self.log.warning(f"Fast Sync Read went unanswered {self._fast_failures_in_a_row} times in a row "
                                  f"while Sync Read works (firmware without it?): using Sync Read from now on")
-            return values
+            return values, sent
         return None
 
     def _plausible(self, values: dict[int, tuple[int, int, int]], stamp: float) -> bool:
@@ -1019,7 +1033,8 @@ class DynamixelDriver:
         monitor = self.tension_monitor
         if monitor is None:
             return
-        problems = monitor.update(state.stamp_s, state.current_a, state.velocity_rad_s, self.config.joint_names)
+        problems = monitor.update(state.stamp_s if state.sampled_s is None else state.sampled_s, state.current_a,
+                                  state.velocity_rad_s, state.position_rad, self.config.joint_names)
         state.tension_n = [float(t) for t in monitor.filtered_n]
         if problems and self.fault is None:
             kind = problems[0][1]

@@ -112,21 +112,27 @@ def test_a_command_that_would_over_tension_a_cable_is_caught(monitor):
 
 def test_slack_is_latched_after_the_set_time_only_while_the_spindle_turns():
     """On the monitor's own torque balance (its weak point: the fake-bus scenario is open, README): a spindle
-    paying out at 2 rad/s with the current that balances friction alone (no cable load) reads ~0 N; after
-    0.2 s below 0.5 N it is slack. At rest the same reading says nothing (the dry friction hides 1.3 N)."""
+    paying out at 2 rad/s behind a goal written each cycle, whose mean current balances friction alone (no cable
+    load), reads ~0 N; after 0.2 s below 0.5 N it is slack. At rest the same reading says nothing (the dry
+    friction hides 1.3 N). The readings are what a position loop gives one reading a cycle, taken before each
+    cycle's goal acts: the last control period's current, below the interval's mean by the sawtooth's half."""
     from eye_dynamixel_driver.safety import TensionModel, TensionMonitor
 
     model = TensionModel.from_description(DESCRIPTION)
     limits = TensionLimits.from_description(DESCRIPTION)
     paying_out = -2.0
     free_current = (model.viscous_friction_n_m_s * paying_out - model.coulomb_friction_n_m) / model.torque_constant_n_m_per_a
+    sawtooth_half = model.position_gain_a_per_rad * paying_out * (PERIOD_S - model.control_period_s) / 2
+    three_newtons = 3.0 * model.spindle_radius_m / model.torque_constant_n_m_per_a
     for velocity, current, slack_expected in ((paying_out, free_current, True), (0.0, 0.0, False),
-                                              (paying_out, free_current + 3.0 * model.spindle_radius_m
-                                               / model.torque_constant_n_m_per_a, False)):
+                                              (paying_out, free_current + three_newtons, False)):
         monitor = TensionMonitor(model, limits)
         found = []
         for k in range(61):  # 0.3 s at 200 Hz
-            found += [(k, kind) for _, kind, _ in monitor.update(k * PERIOD_S, [current], [velocity], ["MR"])]
+            t, position = k * PERIOD_S, velocity * k * PERIOD_S
+            found += [(k, kind) for _, kind, _ in monitor.update(t, [current - sawtooth_half * (velocity != 0.0)],
+                                                                 [velocity], [position], ["MR"])]
+            monitor.goals_written(t, [position + velocity * PERIOD_S], [DESCRIPTION.safety.current_limit_a])
         if slack_expected:
             assert found and found[0][1] == "slack" and found[0][0] * PERIOD_S > limits.slack_time_s
             assert abs(monitor.filtered_n[0]) < 0.1
@@ -134,20 +140,33 @@ def test_slack_is_latched_after_the_set_time_only_while_the_spindle_turns():
             assert found == []
 
 
-def test_the_tension_monitor_reads_the_cables_load_through_the_motor_current():
-    """At rest the estimate is the cable's tension within the dry friction's ±τc / r (1.3 N) and one Present
-    Current unit (2.69 mA, 0.23 N), on the coupled eye."""
+@pytest.mark.parametrize("wire_timing", [False, True], ids=["reads_at_the_cycle", "reads_after_the_wire"])
+def test_the_tension_monitor_reads_the_cables_load_through_the_motor_current(wire_timing):
+    """On the coupled eye, through a move of every spindle (the driver's goal ramps at up to 7.9 rad/s) and at
+    rest after it, the estimate is the cables' tension within what the dry friction hides: ±τc / r (1.3 N) at
+    rest, twice that where a spindle reverses within an interval (the friction's sign changes in it), and one
+    Present Current unit (2.69 mA, 0.23 N). Readings at the cycle's own instant (the lockstep graph's order),
+    and, with wire timing, after the goals' and the request's bytes (a real bus's order: the motors answer
+    with their last control period as the request arrives)."""
     clock = EmulatedClock()
-    bus, _, driver = fake_driver(clock)
+    bus, _, driver = fake_driver(clock, FakeBus(baud_bps=1_000_000, clock=clock, wire_timing=wire_timing))
     driver.bring_up()
     eye = CoupledEye(bus)
-    run_coupled(driver, bus, eye, clock, 0.3, [0.3, -0.3, 0.2, -0.2, 0.1, -0.1])
-    run_coupled(driver, bus, eye, clock, 0.5)
-    estimate = np.array(driver.last_state.tension_n)
+    run_coupled(driver, bus, eye, clock, 0.1)  # the servo takes up the pretension
     model = driver.config.tension_model
     current_unit_n = units.A_PER_CURRENT_UNIT * model.torque_constant_n_m_per_a / model.spindle_radius_m
-    assert np.all(np.abs(estimate - eye.tensions) <= model.rest_uncertainty_n + current_unit_n)
+    errors = []
+    for _ in range(round(0.8 / PERIOD_S)):  # 0.3 s moving to the command and settling, then 0.5 s at rest
+        if len(errors) < round(0.3 / PERIOD_S):
+            driver.command(MUSCLES, [0.3, -0.3, 0.2, -0.2, 0.1, -0.1])
+        clock.now += PERIOD_S
+        driver.cycle()
+        eye.advance(PERIOD_S)
+        errors.append(np.abs(driver.tension_monitor.filtered_n - eye.tensions))
     assert driver.fault is None
+    assert np.max(errors) <= 2 * model.rest_uncertainty_n + current_unit_n, np.max(errors, axis=1)
+    estimate = np.array(driver.last_state.tension_n)
+    assert np.all(np.abs(estimate - eye.tensions) <= model.rest_uncertainty_n + current_unit_n)
 
 
 def wall_clock_cycles(driver, seconds, on_cycle=None):

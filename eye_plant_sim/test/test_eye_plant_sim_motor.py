@@ -205,3 +205,22 @@ def test_current_based_position_with_the_matched_d_gain_is_the_position_servo_be
     assert np.abs(i3).max() > 2.0 and np.abs(i5).max() == pytest.approx(cap)
     # Stalled against the load: the motor holds at most Kt x cap (+ friction) of cable torque.
     assert spec.torque_constant_n_m_per_a * cap + spec.coulomb_friction_n_m < 0.9 and p5[-1] < 0.0 < p3[-1]
+
+
+def test_the_position_loop_draws_the_current_its_gains_say(spec):
+    """``position_loop_current_gains`` against the model itself, below every cap: a spindle turning at 1 rad/s
+    held 10 mrad short of its goal draws ``kp · 0.01 − kd · 1`` in its next control period, in current-based
+    position mode (with the description's matched D gain) and in position mode (the back-EMF's damping added)."""
+    from eye_plant_sim.motor import CONTROL_PERIOD_S, position_loop_current_gains
+
+    d_gain = load_description(with_camera=False).safety.position_d_gain
+    for mode in (OperatingMode.CURRENT_BASED_POSITION, OperatingMode.POSITION):
+        bank = MotorBank(spec, 1, max_substep_s=CONTROL_PERIOD_S)
+        drive = dict(mode=mode, torque_enabled=True, goal_current_a=spec.current_limit_a, position_d_gain=d_gain)
+        bank.step(CONTROL_PERIOD_S, goal_position_rad=0.0, **drive)
+        bank.velocity_rad_s[:] = 1.0
+        bank.step(CONTROL_PERIOD_S, goal_position_rad=bank.position_rad + 0.01, **drive)
+        kp, kd = position_loop_current_gains(spec, mode, d_gain)
+        assert bank.current_a[0] == pytest.approx(kp * 0.01 - kd * 1.0, rel=1e-9)
+    with pytest.raises(ValueError, match="no position loop"):
+        position_loop_current_gains(spec, OperatingMode.CURRENT)
