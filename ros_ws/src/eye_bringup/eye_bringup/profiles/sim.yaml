@@ -44,10 +44,6 @@ nodes:
     cpus: [1]
     parameters:
       port: fake
-      # Open (issue 12): in lockstep the tension monitor tripped on a demo saccade (MR read 12.5 N rising at
-      # 1196 N/s, predicted 27 N, while the plant's cables never passed 5.2 N in that run): the sim runs on the
-      # firmware cap alone (mode 5, Current Limit 0.6 A) until the monitor is checked on lockstep readings.
-      tension_monitor: false
     # No respawn: the in-process fake motors end with the driver, and a new driver's would start at
     # 0 rad, a jump the plant would feel. Crash-recovery runs use sim_pty, whose bus outlives the driver.
     respawn: false
