@@ -153,7 +153,8 @@ def test_a_silent_motor_is_published_as_nan_and_latches_after_its_misses(operato
     assert math.isnan(state.velocity[SR]) and math.isnan(state.effort[SR])
     operator.spin_until(lambda: operator.driver.driver.fault is not None, "the silent-motor fault")
     assert operator.driver.driver.fault.kind == "silent_motor" and operator.driver.driver.fault.ids == (3,)
-    operator.spin_until(lambda: operator.diagnostics and "silent" in sr_status(operator).message, "SR silent")
+    operator.spin_until(lambda: operator.diagnostics and operator.value(operator.bus_status(), "fault") ==
+                        "silent_motor" and "silent" in sr_status(operator).message, "ERROR on /diagnostics, SR silent")
     assert "cable SR" in operator.bus_status().message and sr_status(operator).level == b"\x02"
     assert not operator.call("eye/reset_fault").success  # SR still silent
     bus.faults = dataclasses.replace(bus.faults, mute_ids=frozenset())
