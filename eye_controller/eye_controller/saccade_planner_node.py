@@ -102,8 +102,9 @@ def _stamp_s(stamp) -> float:
 class SaccadePlannerNode(Node):
     """Plans a saccade for every target and publishes it to the driver (module doc)."""
 
-    def __init__(self):
-        super().__init__("saccade_planner")
+    def __init__(self, **node_options):
+        """``node_options`` go to rclpy's Node (a context, parameter overrides)."""
+        super().__init__("saccade_planner", **node_options)
         defaults = PlannerConfig()
         weights = CostWeights()
         self._declare("torsion_mode", "listing", "target torsion for eye/target_gaze: 'listing' or 'free'")
@@ -222,7 +223,9 @@ class SaccadePlannerNode(Node):
             return
         positions = np.array([msg.position[names.index(m)] for m in MUSCLES], dtype=float)
         if not np.all(np.isfinite(positions)):
-            self._bad("eye/motor_states", "non-finite position")
+            bad = ", ".join(f"{m} {positions[k]}" for k, m in enumerate(MUSCLES) if not math.isfinite(positions[k]))
+            self._bad("eye/motor_states", f"position not finite for {bad} (the driver publishes NaN for a motor that "
+                      f"did not answer); plans keep the last finite spindle angles")
             return
         self._motor_positions = positions
         if self._lockstep:

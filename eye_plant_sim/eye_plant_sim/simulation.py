@@ -125,7 +125,11 @@ class PlantSimulation:
             reason = ("unknown_names", f"joint names {sorted(set(names) - set(self.joint_names))} are not "
                                        f"{list(self.joint_names)}")
         elif not all(math.isfinite(p) for p in positions + velocities):
-            reason = ("non_finite", f"positions and velocities must be finite, got {positions}, {velocities}")
+            bad = [k for k in range(len(names))
+                   if not math.isfinite(positions[k]) or (velocities and not math.isfinite(velocities[k]))]
+            detail = ", ".join(f"{names[k]} (position {positions[k]}" + (f", velocity {velocities[k]})" if velocities
+                                                                         else ")") for k in bad)
+            reason = ("non_finite", f"not finite: {detail}; the driver publishes NaN for a motor that did not answer")
         elif not math.isfinite(stamp_s) or stamp_s < self._last_sample_time_s:
             reason = ("time_backwards", f"stamp {stamp_s:.6f} s is before the previous sample's "
                                         f"{self._last_sample_time_s:.6f} s")
