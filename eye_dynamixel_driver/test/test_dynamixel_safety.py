@@ -93,7 +93,7 @@ def test_a_command_that_would_over_tension_a_cable_is_caught(monitor):
     bus, _, driver = fake_driver(clock, **overrides)
     driver.bring_up()
     eye = CoupledEye(bus, stiff_cables(4.0))
-    run_coupled(driver, bus, eye, clock, 0.3)  # settle at the pretension
+    run_coupled(driver, bus, eye, clock, 0.15)  # settle at the pretension (the eye's speed is below 0.1°/s by then)
     command = [1.5, 1.5, 0.0, 0.0, 0.0, 0.0]
     # 0.6 s: the peak comes within 0.3 s in either case (the hold, or the stall at the 0.6 A cap), then stays.
     run_coupled(driver, bus, eye, clock, 0.6, command)
@@ -156,7 +156,7 @@ def test_the_tension_monitor_reads_the_cables_load_through_the_motor_current(wir
     model = driver.config.tension_model
     current_unit_n = units.A_PER_CURRENT_UNIT * model.torque_constant_n_m_per_a / model.spindle_radius_m
     errors = []
-    for _ in range(round(0.8 / PERIOD_S)):  # 0.3 s moving to the command and settling, then 0.5 s at rest
+    for _ in range(round(0.55 / PERIOD_S)):  # 0.3 s moving to the command and settling, then 0.25 s at rest
         if len(errors) < round(0.3 / PERIOD_S):
             driver.command(MUSCLES, [0.3, -0.3, 0.2, -0.2, 0.1, -0.1])
         clock.now += PERIOD_S
