@@ -187,23 +187,29 @@ CYCLES_AFTER_S = 0.15
 """How long the cycles go on after it: the reaction comes within a cycle or two, then the holds are checked."""
 
 
-def hardware_error_during_a_plan(driver, bus, inject_after_s=INJECT_AFTER_S):
-    """A 1 s plan runs; an overload appears on motor 3 mid-plan. Returns (error time, goals written after)."""
-    now = time.monotonic()
-    plan = MotorPlan.build(MUSCLES, now + 0.05, [0.0, 1.0], [[0.0] * 6, [0.4] * 6], known_joints=MUSCLES)
+def overload_during_a_plan(driver, inject) -> float:
+    """A 1 s plan runs; ``inject()`` raises an overload on motor 3 ``INJECT_AFTER_S`` into it, and the cycles go on
+    ``CYCLES_AFTER_S`` after. Returns when ``inject`` returned; the goals written are in ``driver.written_goals``."""
+    plan = MotorPlan.build(MUSCLES, time.monotonic() + 0.05, [0.0, 1.0], [[0.0] * 6, [0.4] * 6], known_joints=MUSCLES)
     injected = []
 
     def run_plan(t):
         sample = plan.sample(t)
         if sample is not None and driver.fault is None:
             driver.command(MUSCLES, sample[0])
-        if not injected and t >= plan.start_s + inject_after_s:
-            bus.devices[3].raise_hardware_error(HardwareError.OVERLOAD)
+        if not injected and t >= plan.start_s + INJECT_AFTER_S:
+            inject()
             injected.append(time.monotonic())
 
     driver.written_goals = []
-    wall_clock_cycles(driver, 0.05 + inject_after_s + CYCLES_AFTER_S, run_plan)
-    return injected[0], [(t, p) for t, p, _ in driver.written_goals if t > injected[0]]
+    wall_clock_cycles(driver, 0.05 + INJECT_AFTER_S + CYCLES_AFTER_S, run_plan)
+    return injected[0]
+
+
+def hardware_error_during_a_plan(driver, bus):
+    """:func:`overload_during_a_plan` in process. Returns (error time, goals written after)."""
+    injected = overload_during_a_plan(driver, lambda: bus.devices[3].raise_hardware_error(HardwareError.OVERLOAD))
+    return injected, [(t, p) for t, p, _ in driver.written_goals if t > injected]
 
 
 def check_coordinated_reaction(driver, devices, injected_s, goals_after):
@@ -315,20 +321,7 @@ def test_over_the_pty_a_hardware_error_during_a_plan_gets_the_same_reaction(pty_
     driver.bring_up()
     delays = []
     for trial in range(3):
-        plan = MotorPlan.build(MUSCLES, time.monotonic() + 0.05, [0.0, 1.0], [[0.0] * 6, [0.4] * 6],
-                               known_joints=MUSCLES)
-        signalled = []
-
-        def run_plan(t):
-            sample = plan.sample(t)
-            if sample is not None and driver.fault is None:
-                driver.command(MUSCLES, sample[0])
-            if not signalled and t >= plan.start_s + INJECT_AFTER_S:
-                os.kill(process.pid, signal.SIGUSR1)
-                signalled.append(t)
-
-        driver.written_goals = []
-        wall_clock_cycles(driver, 0.05 + INJECT_AFTER_S + CYCLES_AFTER_S, run_plan)
+        overload_during_a_plan(driver, lambda: os.kill(process.pid, signal.SIGUSR1))
         log.seek(0)
         injected = [float(line.split()[0]) for line in log.read().splitlines() if "overload raised" in line][trial]
         goals_after = [(t, p) for t, p, _ in driver.written_goals if t > injected]
