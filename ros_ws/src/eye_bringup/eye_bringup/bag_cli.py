@@ -1,4 +1,4 @@
-"""``eye-bag``: inspect a bag without ROS (``info``) and benchmark the recorder's writer (``bench``).
+"""``eye-bag``: inspect a bag without ROS (``info``, ``tension``), recover one, benchmark the recorder's writer.
 
 ``eye-bag info BAG [--json]`` lists storage, duration, topics with types, counts
 and offered QoS, and the bag's custom_data (like ``ros2 bag info``).
@@ -10,6 +10,11 @@ which; it exits 1 if it skipped a corrupt record (the bag is rebuilt all the sam
 path on this machine (CDR trim of rclpy-serialized bytes + rosbags write, through
 the queued writer thread): 1 kHz-style JointState and 640×480 rgb8 images, and
 prints messages/s and MB/s, to show the writer is not the recorder's bottleneck.
+``eye-bag tension BAG [--json]`` replays the bag's ``eye/motor_states`` through the driver's tension monitor
+(:class:`eye_dynamixel_driver.safety.TensionMonitor`, the description's limits) and lists what it would have
+latched; where the bag holds the plant's ``eye/cable_tensions`` (a simulated run), it gives the estimate's
+error against them. Exact for a lockstep bag, whose readings come before each step's goal acts; a
+real-time bag lacks the driver's goal writes and request times, so its replay is approximate.
 """
 
 from __future__ import annotations
@@ -63,6 +68,40 @@ def bench(storage: str, states: int, images: int) -> dict:
     results["needed"] = {"joint_state_messages_per_s": 1000, "image_mb_per_s": 30 * len(image) / 1e6}
     return results
 
+def tension(path: str) -> dict:
+    """The tension monitor replayed on the bag's motor states (module doc), against the plant's tensions if any:
+    the fault the driver would have latched first, every reading the monitor objected to (it does not latch
+    here), and the estimate's error (median of three, as the monitor judges it), N."""
+    import numpy as np
+
+    from eye_description.description import load_description
+    from eye_dynamixel_driver.safety import TensionLimits, TensionModel, TensionMonitor
+
+    description = load_description(with_camera=False)
+    monitor = TensionMonitor(TensionModel.from_description(description), TensionLimits.from_description(description))
+    truth, errors, problems, readings = {}, [], [], 0
+    with BagReader(path) as reader:
+        for message in reader.messages(["/eye/cable_tensions"]):
+            msg = reader.deserialize(message)
+            truth[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = dict(zip(msg.name, msg.effort))
+        for message in reader.messages(["/eye/motor_states"]):
+            msg = reader.deserialize(message)
+            readings += 1
+            stamp_s = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+            found = monitor.update(stamp_s, msg.effort, msg.velocity, msg.position, list(msg.name))
+            problems += [{"t_s": stamp_s, "kind": kind, "message": text} for _, kind, text in found]
+            plant = truth.get((msg.header.stamp.sec, msg.header.stamp.nanosec))
+            if plant is not None and set(plant) >= set(msg.name):
+                errors.append(np.abs(monitor.filtered_n - [plant[name] for name in msg.name]))
+    result = {"bag": str(path), "readings": readings, "latched": problems[0] if problems else None,
+              "problems": len(problems), "kinds": sorted({p["kind"] for p in problems})}
+    compared = np.array(errors).ravel()
+    compared = compared[np.isfinite(compared)]
+    if compared.size:
+        result["error_n"] = {"compared": int(compared.size), "median": float(np.median(compared)),
+                             "p99": float(np.percentile(compared, 99)), "max": float(compared.max())}
+    return result
+
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="eye-bag", description=__doc__.splitlines()[0])
@@ -79,6 +118,9 @@ def main(argv=None) -> int:
     bench_parser.add_argument("--states", type=int, default=20000, help="JointState messages to write")
     bench_parser.add_argument("--images", type=int, default=300, help="640x480 images to write")
     bench_parser.add_argument("--json", action="store_true")
+    tension_parser = sub.add_parser("tension", help="replay the motor states through the driver's tension monitor")
+    tension_parser.add_argument("bag")
+    tension_parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     try:
         if args.command == "info":
@@ -89,6 +131,8 @@ def main(argv=None) -> int:
             result = {"bag": str(args.bag), "recovered": out, "files": recovery.files, "counts": recovery.counts,
                       "skipped": recovery.skipped, "corrupt": recovery.corrupt, "skipped_bytes": recovery.skipped_bytes,
                       "problems": recovery.problems}
+        elif args.command == "tension":
+            result = tension(args.bag)
         else:
             result = bench(args.storage, args.states, args.images)
     except (BagError, OSError, KeyError) as exc:
@@ -113,6 +157,15 @@ def main(argv=None) -> int:
             print(f"  {topic} [{t['type']}] {t['count']} ({qos})")
         if result["custom_data"]:
             print(f"  custom_data: {result['custom_data']}")
+    elif args.command == "tension":
+        latched = result["latched"]
+        print(f"{result['bag']}: {result['readings']} motor states; "
+              + (f"the monitor would have latched {latched['kind']} at t = {latched['t_s']:.3f} s ({latched['message']}); "
+                 f"{result['problems']} objections in all ({', '.join(result['kinds'])})" if latched else "no trip"))
+        if "error_n" in result:
+            e = result["error_n"]
+            print(f"  estimate - the plant's tension: median {e['median']:.2f} N, 99th percentile {e['p99']:.2f} N, "
+                  f"max {e['max']:.2f} N ({e['compared']} values)")
     else:
         for label in ("joint_state", "image_640x480_rgb8"):
             r = result[label]

@@ -383,3 +383,65 @@ def test_low_disk_space_warns_then_stops_the_bag_cleanly(tmp_path):
         assert reader.message_count == 10
     with pytest.raises(BagError, match="only 0 MiB free"):
         _queued(tmp_path / "full", disk_free=lambda path: 0)
+
+
+def test_eye_bag_tension_replays_the_driver_s_monitor_on_a_recorded_run(tmp_path, capsys):
+    """A run recorded as a lockstep graph records it: the driver's readings of the fake bus coupled to the plant's
+    eye, stamped with the cycle's time, and the plant's tensions at the same stamps. MR and LR wound against each
+    other on cables 4x stiffer than described. Recorded with the driver on the firmware cap alone, the replay
+    latches the over-tension that the driver with its monitor latches on the same run, at the same reading and
+    with the same words, and compares every estimate with the plant's tension."""
+    import dataclasses
+    import json
+
+    from eye_bringup import bag_cli
+    from eye_description.description import load_description
+    from eye_dynamixel_driver.driver import DriverConfig, DynamixelDriver
+    from eye_dynamixel_driver.fake_bus import EmulatedClock, FakeBus
+    from eye_dynamixel_driver.port import open_port
+    from eye_plant_sim.dynamics import EyeModel, step
+
+    description = load_description(with_camera=False)
+    stiff = dataclasses.replace(description, cables=dataclasses.replace(
+        description.cables, stiffness_n_per_m=4.0 * description.cables.stiffness_n_per_m))
+
+    def run(monitored: bool, writer=None):
+        """0.15 s at rest, then 0.2 s winding (the tension passes 20 N within 0.1 s); the driver's fault."""
+        clock = EmulatedClock()
+        bus = FakeBus(baud_bps=1_000_000, clock=clock)
+        driver = DynamixelDriver(open_port("fake", 1_000_000, fake_bus=bus), DriverConfig.from_description(
+            description, write_firmware_settings=True, watchdog_s=2.54,
+            **({} if monitored else {"tension_limits": None})), clock=clock)
+        driver.bring_up()
+        eye = EyeModel.from_description(stiff)
+        rotation, omega = np.eye(3), np.zeros(3)
+        for k in range(70):
+            if k >= 30 and driver.fault is None:
+                driver.command(MUSCLES, [1.5, 1.5, 0.0, 0.0, 0.0, 0.0])
+            clock.now += 0.005
+            state = driver.cycle()
+            for _ in range(5):
+                bus.set_load_torque(eye.tensions(rotation, bus.motors.position_rad) * eye.spindle_radius_m)
+                rotation, omega, _ = step(eye, rotation, omega, np.asarray(bus.motors.position_rad, float), 1e-3)
+            if writer is not None:
+                stamp = Time(sec=int(clock.now), nanosec=round(clock.now % 1 * 1e9))
+                for topic, position, velocity, effort in (
+                        ("/eye/motor_states", state.position_rad, state.velocity_rad_s, state.current_a),
+                        ("/eye/cable_tensions", [], [], eye.tensions(rotation, bus.motors.position_rad))):
+                    msg = JointState(name=list(MUSCLES), position=list(position), velocity=list(velocity),
+                                     effort=[float(v) for v in effort])
+                    msg.header.stamp = stamp
+                    writer.write(topic, k * 5_000_000, serialize_message(msg))
+        return driver.fault
+
+    with BagWriter(tmp_path / "run") as writer:
+        for topic in ("/eye/motor_states", "/eye/cable_tensions"):
+            writer.add_topic(topic, "sensor_msgs/msg/JointState", [make_qos()])
+        assert run(monitored=False, writer=writer) is None
+    live = run(monitored=True)
+    assert bag_cli.main(["tension", str(tmp_path / "run"), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["readings"] == 70 and live is not None and live.kind == "over_tension"
+    assert result["latched"]["kind"] == "over_tension" and result["latched"]["t_s"] == pytest.approx(live.detected_s)
+    assert result["latched"]["message"] in live.message
+    assert result["error_n"]["compared"] == 70 * 6 and result["error_n"]["max"] < description.cables.breaking_tension_n
