@@ -21,7 +21,7 @@ from eye_description.frames import MUSCLES
 from eye_dynamixel_driver import units
 from eye_dynamixel_driver.control_table import HardwareError
 from eye_dynamixel_driver.driver import DriverConfig, DriverError, DynamixelDriver
-from eye_dynamixel_driver.fake_bus import EmulatedClock, FakeBus, FakePortHandler, FaultInjection
+from eye_dynamixel_driver.fake_bus import EmulatedClock, FakeBus, FaultInjection
 from eye_dynamixel_driver.port import open_port
 from eye_dynamixel_driver.pty_bridge import PtyBridge
 from eye_dynamixel_driver.safety import TensionLimits
