@@ -22,6 +22,7 @@ in-process use; :mod:`pty_bridge` serves it on a pseudo-terminal.
 from __future__ import annotations
 
 import collections
+import errno
 import math
 import random
 import time
@@ -32,7 +33,7 @@ import dynamixel_sdk
 import numpy as np
 
 from eye_description.description import load_description
-from eye_plant_sim.motor import MotorBank
+from eye_plant_sim.motor import CONTROL_PERIOD_S, MotorBank
 
 from .control_table import BAUD_RATES_BPS, ITEMS, HardwareError
 from .fake_device import FakeXM430
@@ -41,15 +42,15 @@ from .protocol import (BROADCAST_ID, CrcMismatch, Instruction, Packet, PacketRea
 from . import units
 
 BITS_PER_BYTE = 10  # start bit, 8 data bits, stop bit
-CONTROL_PERIOD_S = 1e-3
 MAX_READ_WAIT_S = 0.05
+"""Longest a FakePortHandler read sleeps for bytes in flight (a late reply is waited for by polling)."""
 SLEEP_OVERSHOOT_S = 1e-4
 """How late time.sleep typically wakes on Linux; shorter waits are spun, not slept."""
-"""Longest a FakePortHandler read sleeps for bytes in flight (a late reply is waited for by polling)."""
 MAX_ADVANCE_S = 5e-3
-"""Most motor time simulated per host read or write: the motor model may fall behind the clock on a
-loaded machine (slow motion) but never makes the bus wait long for it."""
-"""The XM430 firmware control period assumed by the motor model (eye_plant_sim.motor)."""
+"""Most motor time simulated per host read or write on the wall clock: the motor model may fall behind the
+clock on a loaded machine (slow motion) but never makes the bus wait long for it. On an :class:`EmulatedClock`
+nothing waits for the host's CPU, so the motors always catch up with the clock (a host stall there is a stall
+of the host, not of the motors)."""
 
 
 def by_joint(names, values, joint_names, what: str = "effort") -> np.ndarray:
@@ -73,6 +74,24 @@ def load_torque_from_tensions(names, tensions_n, joint_names, spindle_radius_m: 
     efforts, N), in any order. Raises ValueError naming what is wrong with the sample.
     """
     return by_joint(names, tensions_n, joint_names, "tension") * spindle_radius_m
+
+
+class EmulatedClock:
+    """Emulated time, s, for a fake bus and its host: it runs only when advanced, by the host (:meth:`advance`:
+    a test's cycle) and by the waits of a :class:`FakePortHandler` on a bus that keeps it (a reply that never
+    comes costs the SDK's packet timeout here, not on the wall clock)."""
+
+    def __init__(self, now_s: float = 0.0):
+        self.now = float(now_s)
+
+    def __call__(self) -> float:
+        return self.now
+
+    def advance(self, seconds: float) -> None:
+        self.now += seconds
+
+    def wait_until(self, time_s: float) -> None:
+        self.now = max(self.now, time_s)
 
 
 @dataclass
@@ -168,6 +187,7 @@ class FakeBus:
         self.step_motors = step_motors
         self._handlers = {code: handler for code, handler in _HANDLERS.items() if code not in set(unsupported_instructions)}
         self.step_on_io = True
+        self._max_advance_s = None if isinstance(clock, EmulatedClock) else MAX_ADVANCE_S
         #: Keep the motors' motion of each advance in :attr:`motion` (a lockstep driver hands it to the plant).
         self.record_motion = False
         self.motion: Motion | None = None
@@ -198,7 +218,7 @@ class FakeBus:
         """The host puts ``data`` on the bus; return the number of bytes taken."""
         now = self.clock()
         if self.step_on_io:
-            self.advance(now, MAX_ADVANCE_S)
+            self.advance(now, self._max_advance_s)
             now = self.clock()  # the packet is handled after the emulator's own work
         else:
             self._check_watchdogs(now)  # a trip happens before the packet that comes too late
@@ -218,14 +238,14 @@ class FakeBus:
         """Bytes the host can read now."""
         now = self.clock()
         if self.step_on_io:
-            self.advance(now, MAX_ADVANCE_S)
+            self.advance(now, self._max_advance_s)
         return sum(self._ready(chunk, now) for chunk in self._out)
 
     def read(self, size: int) -> bytes:
         """Up to ``size`` of the bytes that have reached the host by now."""
         now = self.clock()
         if self.step_on_io:
-            self.advance(now, MAX_ADVANCE_S)
+            self.advance(now, self._max_advance_s)
         out = bytearray()
         while self._out and len(out) < size:
             chunk = self._out[0]
@@ -351,6 +371,7 @@ class FakeBus:
             profile_velocity_rad_s=units.velocity_to_rad_s(column("profile_velocity")),
             profile_acceleration_rad_s2=units.acceleration_to_rad_s2(column("profile_acceleration")),
             current_limit_a=units.current_to_a(column("current_limit")),
+            position_d_gain=column("position_d_gain"),
         )
 
     def _store_present(self) -> None:
@@ -657,14 +678,33 @@ class FakePortHandler(dynamixel_sdk.PortHandler):
     """A ``dynamixel_sdk.PortHandler`` wired to a :class:`FakeBus` instead of a serial port.
 
     The SDK's PacketHandler and group reads/writes use it unchanged, timeouts included (they
-    assume the SDK's ``LATENCY_TIMER``, as on a real port).
+    assume the SDK's ``LATENCY_TIMER``, as on a real port). On a bus whose clock is an
+    :class:`EmulatedClock` the SDK's packet timeouts run on that clock: a read waits, in emulated
+    time, for the bytes on their way or, if none will come before the SDK's deadline, until the
+    deadline, so a lost reply costs 34 ms of emulated time and no wall time (the SDK's protocol code
+    still runs, and still decides). :meth:`unplug` makes it behave as a
+    USB adapter pulled out mid-run: every read and write raises ``OSError`` (``EIO``, what pyserial
+    raises as ``SerialException``) and opening it fails, until :meth:`replug`. The motors behind it
+    keep running (and their bus watchdogs keep counting).
     """
 
     def __init__(self, bus: FakeBus, port_name: str = "fake"):
         super().__init__(port_name)
         self.bus = bus
+        self.unplugged = False
+
+    def unplug(self) -> None:
+        self.unplugged = True
+
+    def replug(self) -> None:
+        self.unplugged = False
+
+    def _check_plugged(self) -> None:
+        if self.unplugged:
+            raise OSError(errno.EIO, f"{self.port_name}: device disconnected (fake bus unplugged)")
 
     def setupPort(self, cflag_baud):
+        self._check_plugged()
         self.is_open = True
         self.tx_time_per_byte = (1000.0 / self.baudrate) * BITS_PER_BYTE
         self.bus.clear_input()
@@ -674,16 +714,29 @@ class FakePortHandler(dynamixel_sdk.PortHandler):
         self.is_open = False
 
     def clearPort(self):
+        self._check_plugged()
         self.bus.clear_input()
 
     def getBytesAvailable(self):
+        self._check_plugged()
         return self.bus.available()
+
+    def getCurrentTime(self):
+        """The SDK's time base for packet timeouts, ms: an emulated bus clock's, else the SDK's (the wall clock)."""
+        clock = self.bus.clock
+        return clock() * 1e3 if isinstance(clock, EmulatedClock) else super().getCurrentTime()
 
     def readPort(self, length):
         """Like a blocking serial read: wait (sleeping, not spinning) for bytes already on their way,
-        but never past the SDK's packet timeout, so a late reply is still late."""
+        but never past the SDK's packet timeout, so a late reply is still late. On an emulated clock
+        the wait passes on that clock, to the bytes or just past the deadline (the SDK's check is strict)."""
+        self._check_plugged()
         ready = self.bus.ready_time(length)
-        if ready is not None:
+        clock = self.bus.clock
+        if isinstance(clock, EmulatedClock):
+            deadline_s = (self.packet_start_time + self.packet_timeout) * 1e-3
+            clock.wait_until(ready if ready is not None and ready <= deadline_s else deadline_s + 1e-6)
+        elif ready is not None:
             timeout_left_s = (self.packet_timeout - self.getTimeSinceStart()) / 1e3
             wait = min(ready - self.bus.clock(), timeout_left_s, MAX_READ_WAIT_S)
             if wait > SLEEP_OVERSHOOT_S:
@@ -691,4 +744,5 @@ class FakePortHandler(dynamixel_sdk.PortHandler):
         return self.bus.read(length)
 
     def writePort(self, packet):
+        self._check_plugged()
         return self.bus.write(bytes(packet))
