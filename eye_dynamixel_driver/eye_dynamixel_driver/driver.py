@@ -52,7 +52,11 @@ from eye_plant_sim.motor import OperatingMode
 from . import units
 from .control_table import (ITEMS, MODEL_NUMBER_XM430_W210, PRESENT_BLOCK_ADDRESS, PRESENT_BLOCK_SIZE,
                             BUS_WATCHDOG_TRIPPED, describe_hardware_error)
+from .protocol import MAX_DEVICE_ID
 from .safety import Fault, TensionLimits, TensionModel, TensionMonitor
+
+#: The largest Current Limit (38) the control table allows, A (1193 units of 2.69 mA: 3.209 A).
+MAX_CURRENT_LIMIT_A = float(units.current_to_a(ITEMS["current_limit"].maximum))
 
 _LOG = logging.getLogger("eye_dynamixel_driver")
 PORT_ERRORS = (OSError, termios.error)
@@ -216,16 +220,16 @@ class DriverConfig:
         problems = []
         if len(self.ids) != len(self.joint_names) or not self.ids:
             problems.append(f"{len(self.ids)} ids for {len(self.joint_names)} joint names")
-        if len(set(self.ids)) != len(self.ids) or not all(0 <= i <= 252 for i in self.ids):
-            problems.append(f"ids must be distinct in 0..252: {self.ids}")
+        if len(set(self.ids)) != len(self.ids) or not all(0 <= i <= MAX_DEVICE_ID for i in self.ids):
+            problems.append(f"ids must be distinct in 0..{MAX_DEVICE_ID}: {self.ids}")
         if len(set(self.joint_names)) != len(self.joint_names):
             problems.append(f"joint names must be distinct: {self.joint_names}")
         low, high = units.position_to_rad(0), units.position_to_rad(4095)
         if not low <= self.position_min_rad < self.position_max_rad <= high:
             problems.append(f"position limits [{self.position_min_rad}, {self.position_max_rad}] rad must be "
                             f"increasing within position mode's [{low:.4f}, {high:.4f}] rad")
-        if not 0.0 < self.current_limit_a <= units.current_to_a(ITEMS["current_limit"].maximum):
-            problems.append(f"current_limit_a {self.current_limit_a} must be in (0, 3.209] A")
+        if not 0.0 < self.current_limit_a <= MAX_CURRENT_LIMIT_A:
+            problems.append(f"current_limit_a {self.current_limit_a} must be in (0, {MAX_CURRENT_LIMIT_A:.3f}] A")
         for name in ("max_velocity_rad_s", "max_current_rate_a_s", "max_acceleration_rad_s2", "max_step_s",
                      "hardware_error_period_s"):
             if not getattr(self, name) > 0.0:
@@ -1155,11 +1159,3 @@ class DynamixelDriver:
             self.status[device_id].watchdog_tripped = False
         except DriverError as error:
             self.log.error(str(error))
-
-    def read_watchdog(self) -> dict[int, bool]:
-        """Whether each motor's Bus Watchdog has tripped (reads -1)."""
-        tripped = {}
-        for device_id in self.config.ids:
-            tripped[device_id] = self._read_register(device_id, "bus_watchdog") == BUS_WATCHDOG_TRIPPED
-            self.status[device_id].watchdog_tripped = tripped[device_id]
-        return tripped

@@ -72,7 +72,8 @@ from eye_description.frames import MUSCLES
 from eye_description.node_main import spin_node
 from eye_description.rate_monitor import ERROR, OK, WARN, RateMonitor
 
-from .driver import ControlMode, DriverConfig, DriverError, DynamixelDriver
+from . import units
+from .driver import MAX_CURRENT_LIMIT_A, ControlMode, DriverConfig, DriverError, DynamixelDriver
 from .fake_bus import FakeBus, by_joint, load_torque_from_tensions
 from .port import FAKE_PORT, PortError, open_port
 from .safety import TensionLimits
@@ -130,7 +131,8 @@ class DynamixelDriverNode(Node):
                                (-math.pi, math.pi), read_only=True),
             current_limit_a=p("current_limit_a", safety.current_limit_a,
                               "largest goal current and the motors' Current Limit, A (default: the description's "
-                              "safety_settings, the tension cap)", (0.003, 3.209), read_only=True),
+                              "safety_settings, the tension cap)", (float(units.current_to_a(1)), MAX_CURRENT_LIMIT_A),
+                              read_only=True),
             max_velocity_rad_s=p("max_velocity_rad_s", min(7.9, safety.velocity_limit_rad_s),
                                  "largest rate of change of the written goal position, rad/s (at most the motors' "
                                  "Velocity Limit)", (0.01, safety.velocity_limit_rad_s)),
@@ -292,25 +294,11 @@ class DynamixelDriverNode(Node):
             return
         points = list(msg.points)
         try:
-            if not points:
-                raise PlanError("no points")
-            times = [_stamp_to_s(point.time_from_start) for point in points]
-            positions = [list(point.positions) for point in points]
-            velocities = [list(point.velocities) for point in points]
-            currents = [list(point.effort) for point in points]
-            use_velocities = any(velocities)
-            if times[0] > 0.0:  # ramp from the present goal, as ROS trajectory controllers do
-                rows = [self.driver.config.joint_names.index(n) if n in self.driver.config.joint_names else -1
-                        for n in msg.joint_names]
-                if -1 in rows:
-                    raise PlanError(f"unknown joint names in {list(msg.joint_names)}")
-                times.insert(0, 0.0)
-                positions.insert(0, [self.driver.goal_position_rad[r] for r in rows])
-                velocities.insert(0, [0.0] * len(rows) if use_velocities else [])
-                currents.insert(0, currents[0])
-            plan = MotorPlan.build(msg.joint_names, start, times, positions,
-                                   velocities if use_velocities else None, currents,
-                                   known_joints=self.driver.config.joint_names)
+            plan = MotorPlan.build(msg.joint_names, start, [_stamp_to_s(point.time_from_start) for point in points],
+                                   [point.positions for point in points], [point.velocities for point in points],
+                                   [point.effort for point in points], known_joints=self.driver.config.joint_names,
+                                   ramp_from_rad=dict(zip(self.driver.config.joint_names,
+                                                          self.driver.goal_position_rad)))
         except (PlanError, ValueError, TypeError) as error:
             self.driver.counts["rejected_trajectory"] += 1
             self._bad("eye/motor_trajectory", str(error))

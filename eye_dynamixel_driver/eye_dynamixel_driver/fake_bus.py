@@ -37,7 +37,7 @@ from eye_plant_sim.motor import MotorBank
 
 from .control_table import BAUD_RATES_BPS, ITEMS, HardwareError
 from .fake_device import FakeXM430
-from .protocol import (BROADCAST_ID, CrcMismatch, Instruction, Packet, PacketReader, StatusError,
+from .protocol import (BROADCAST_ID, MAX_DEVICE_ID, CrcMismatch, Instruction, Packet, PacketReader, StatusError,
                        encode_fast_sync_status, encode_status)
 from . import units
 
@@ -173,8 +173,8 @@ class FakeBus:
                  event_log: Callable[[str], None] | None = None, step_motors: bool = True,
                  unsupported_instructions: Iterable[int] = ()):
         self.ids = tuple(int(i) for i in ids)
-        if len(set(self.ids)) != len(self.ids) or not all(0 <= i <= 252 for i in self.ids):
-            raise ValueError(f"device IDs must be distinct, in 0..252: {self.ids}")
+        if len(set(self.ids)) != len(self.ids) or not all(0 <= i <= MAX_DEVICE_ID for i in self.ids):
+            raise ValueError(f"device IDs must be distinct, in 0..{MAX_DEVICE_ID}: {self.ids}")
         baud_value = next((value for value, bps in BAUD_RATES_BPS.items() if bps == baud_bps), None)
         self._device_rows = [FakeXM430(i, baud_value) for i in self.ids]  # in the motor model's row order
         self.devices = {device.id: device for device in self._device_rows}

@@ -14,7 +14,7 @@ from __future__ import annotations
 import bisect
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Mapping, Sequence
 
 
 class PlanError(ValueError):
@@ -59,8 +59,15 @@ class MotorPlan:
     @classmethod
     def build(cls, joint_names: Sequence[str], start_s: float, times_s: Sequence[float],
               positions_rad: Sequence[Sequence[float]], velocities_rad_s: Sequence[Sequence[float]] | None = None,
-              currents_a: Sequence[Sequence[float]] | None = None, known_joints: Sequence[str] = ()) -> "MotorPlan":
-        """Validate and freeze a plan; PlanError names the first problem."""
+              currents_a: Sequence[Sequence[float]] | None = None, known_joints: Sequence[str] = (),
+              ramp_from_rad: Mapping[str, float] | None = None) -> "MotorPlan":
+        """Validate and freeze a plan; PlanError names the first problem.
+
+        ``ramp_from_rad`` (goal position per joint, rad): where the motors are commanded now. A plan
+        whose first point comes after its start then ramps from there, as ROS trajectory controllers
+        do: a point at t = 0 with these positions, zero velocities (if the plan has velocities) and
+        the first point's currents.
+        """
         names = tuple(joint_names)
         if not names or len(set(names)) != len(names):
             raise PlanError(f"joint names must be present and distinct: {names}")
@@ -78,6 +85,13 @@ class MotorPlan:
             raise PlanError("start time must be finite")
         if times[-1] > MAX_DURATION_S:
             raise PlanError(f"the plan lasts {times[-1]:g} s: at most {MAX_DURATION_S:g} s")
+        if ramp_from_rad is not None and times[0] > 0.0:
+            times = (0.0, *times)
+            positions_rad = [[ramp_from_rad[n] for n in names], *positions_rad]
+            if velocities_rad_s is not None and any(len(row) for row in velocities_rad_s):
+                velocities_rad_s = [[0.0] * len(names), *velocities_rad_s]
+            if currents_a is not None and len(currents_a):
+                currents_a = [currents_a[0], *currents_a]
 
         def table(rows, what, required):
             if rows is None or (not required and all(len(r) == 0 for r in rows)):

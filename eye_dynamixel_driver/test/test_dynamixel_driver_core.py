@@ -301,6 +301,22 @@ def test_plans_are_validated():
     assert plan.sample(12.0)[0] == [1.0]
 
 
+def test_a_plan_whose_first_point_is_late_ramps_from_the_present_goals():
+    """As ROS trajectory controllers do: a point at the start with the present goals (in the plan's joint
+    order), zero velocities, the first point's currents; a plan starting at its first point is kept as sent."""
+    goals = {"MR": 0.1, "LR": -0.2}
+    plan = MotorPlan.build(("LR", "MR"), 5.0, [0.5, 1.0], [[0.3, 0.4], [0.5, 0.6]], [[1.0, 1.0], [0.0, 0.0]],
+                           [[0.2, 0.3], [0.2, 0.3]], known_joints=NAMES, ramp_from_rad=goals)
+    assert plan.times_s == (0.0, 0.5, 1.0)
+    assert plan.positions_rad[0] == (-0.2, 0.1)
+    assert plan.velocities_rad_s[0] == (0.0, 0.0) and plan.currents_a[0] == (0.2, 0.3)
+    assert plan.sample(5.0)[0] == pytest.approx([-0.2, 0.1])
+    kept = MotorPlan.build(("MR",), 5.0, [0.0, 1.0], [[0.3], [0.5]], ramp_from_rad=goals)
+    assert kept.times_s == (0.0, 1.0) and kept.positions_rad[0] == (0.3,)
+    with pytest.raises(PlanError, match="unknown joint"):
+        MotorPlan.build(("MR", "ZZ"), 5.0, [0.5], [[0.0, 0.0]], known_joints=NAMES, ramp_from_rad=goals)
+
+
 def test_overload_is_decoded_latched_and_cleared_only_by_reboot_and_reset():
     """Overload: the motor's firmware cuts its torque; the driver latches the fault and holds. A reboot clears
     the motor's error but the torque stays off until the operator resets the fault (issue 12)."""

@@ -143,10 +143,6 @@ class BagWriter:
         self._writer.write(self._connections[topic], int(timestamp_ns), data)
         self.counts[topic] += 1
 
-    def write_message(self, topic: str, timestamp_ns: int, message: object) -> None:
-        """Serialize a rosbags message object of the topic's type and write it."""
-        self.write(topic, timestamp_ns, self.typestore.serialize_cdr(message, self._types[topic]))
-
     def flush(self) -> None:
         """Write everything so far durably to disk (see module doc): close the MCAP chunk and fsync the
         file, or commit sqlite3; then fsync the bag directory, so that the storage file's entry is durable."""
@@ -512,10 +508,6 @@ class BagReader:
     @property
     def custom_data(self) -> dict[str, str]:
         return dict(self._reader.storage.metadata.custom or {})
-
-    @property
-    def start_ns(self) -> int:
-        return self._reader.start_time
 
     @property
     def message_count(self) -> int:
