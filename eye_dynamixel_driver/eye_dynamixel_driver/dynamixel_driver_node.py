@@ -74,7 +74,8 @@ from eye_description.rate_monitor import ERROR, OK, WARN, RateMonitor
 
 from . import units
 from .driver import MAX_CURRENT_LIMIT_A, ControlMode, DriverConfig, DriverError, DynamixelDriver
-from .fake_bus import FakeBus, by_joint, load_torque_from_tensions
+from .cable_load import subscribe_cable_tensions
+from .fake_bus import FakeBus, by_joint
 from .port import FAKE_PORT, PortError, open_port
 from .safety import TensionLimits
 from .trajectory import PLAN_STARTS, MotorPlan, PlanError, plan_start
@@ -206,7 +207,8 @@ class DynamixelDriverNode(Node):
             self.motion_pub = self.create_publisher(JointTrajectory, "eye/motor_motion", 10)
             self._last_motion: JointTrajectory | None = None
         elif self.fake_bus is not None:
-            self.create_subscription(JointState, "eye/cable_tensions", self._on_cable_tensions, 10)
+            subscribe_cable_tensions(self, self.fake_bus, self.driver.config.joint_names, self.spindle_radius_m,
+                                     lambda problem: self._bad("eye/cable_tensions", problem))
         self.create_service(SetBool, "eye/torque_enable", self._on_torque_enable)
         self.create_service(Trigger, "eye/reboot", self._on_reboot)
         self.create_service(Trigger, "eye/reset_fault", self._on_reset_fault)
@@ -335,13 +337,6 @@ class DynamixelDriverNode(Node):
             message.points.append(point)
         self.motion_pub.publish(message)
         self._last_motion = message
-
-    def _on_cable_tensions(self, msg: JointState) -> None:
-        try:
-            self.fake_bus.set_load_torque(load_torque_from_tensions(msg.name, msg.effort, self.driver.config.joint_names,
-                                                                    self.spindle_radius_m))
-        except ValueError as error:
-            self._bad("eye/cable_tensions", str(error))
 
     def _on_torque_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         try:
