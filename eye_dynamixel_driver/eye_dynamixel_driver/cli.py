@@ -1,6 +1,6 @@
 """``eye-bus``: the fake bus on a pty, a bus scan, and the cycle benchmark.
 
-- ``eye-bus fake --pty [--ids 1 2 3 4 5 6] [--baud B] [--cable-tensions] [--link] [--signal-faults ID]``
+- ``eye-bus fake --pty [--ids 1 2 3 4 5 6] [--baud B] [--cable-tensions] [--link [PATH]] [--signal-faults ID]``
   serves emulated XM430-W210-R (factory settings) on a pseudo-terminal; with ``--cable-tensions`` the
   motors are loaded by the plant's ``eye/cable_tensions`` (over ROS, :mod:`.cable_load`), as the
   driver's in-process fake bus is, else they run unloaded. The pty path (with ``--link``: a stable
@@ -54,7 +54,7 @@ def _fake(args: argparse.Namespace) -> int:
     bus = FakeBus(args.ids, baud_bps=args.baud, wire_timing=args.wire_timing, faults=faults,
                   event_log=_stderr_event)
     bus.log_goal_writes = args.log_goals
-    bridge = PtyBridge(bus)
+    bridge = PtyBridge(bus, link=args.link or None)
     cable_load = None
     if args.cable_tensions:
         from eye_description.description import load_description
@@ -83,7 +83,7 @@ def _fake(args: argparse.Namespace) -> int:
 
         signal.signal(signal.SIGUSR1, overload)
         signal.signal(signal.SIGUSR2, toggle_plug)
-    print(bridge.link if args.link else bridge.path, flush=True)
+    print(bridge.link if args.link is not None else bridge.path, flush=True)
     _stderr_event(f"serving IDs {list(args.ids)} at {args.baud} bps on {bridge.path}"
                   f"{' with wire timing' if args.wire_timing else ''}")
     try:
@@ -228,8 +228,9 @@ def build_parser() -> argparse.ArgumentParser:
     fake.add_argument("--joint-names", nargs="+", default=list(MUSCLES),
                       help="the cable of each ID, in --ids order (default MR LR SR IR SO IO)")
     fake.add_argument("--seed", type=int, default=0)
-    fake.add_argument("--link", action="store_true",
-                      help="print (and serve behind) a stable symlink to the pty, which survives an unplug")
+    fake.add_argument("--link", nargs="?", const="", default=None, metavar="PATH",
+                      help="print (and serve behind) a stable symlink to the pty, which survives an unplug; at "
+                           "PATH if given (e.g. for ros2 launch, which cannot read the printed path)")
     fake.add_argument("--signal-faults", type=int, default=None, metavar="ID",
                       help="SIGUSR1 raises an overload on motor ID; SIGUSR2 unplugs or replugs the adapter")
     fake.add_argument("--duration", type=float, default=None, help="stop after this many seconds")

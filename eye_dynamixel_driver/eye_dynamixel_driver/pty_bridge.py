@@ -32,10 +32,12 @@ MAX_MOTOR_DUTY = 0.7
 class PtyBridge:
     """A pty whose master end is the fake bus. Use :meth:`serve` (blocking) or :meth:`start` (thread)."""
 
-    def __init__(self, bus: FakeBus):
+    def __init__(self, bus: FakeBus, link: str | None = None):
+        """``link``: where the stable symlink goes (its directory must exist; a symlink already there is
+        replaced, and removed on :meth:`close`); default: ``ttyDXL`` in a temporary directory."""
         self.bus = bus
-        self._link_dir = tempfile.TemporaryDirectory(prefix="eye-bus-")
-        self.link = os.path.join(self._link_dir.name, "ttyDXL")
+        self._link_dir = None if link is not None else tempfile.TemporaryDirectory(prefix="eye-bus-")
+        self.link = link if link is not None else os.path.join(self._link_dir.name, "ttyDXL")
         self._lock = threading.Lock()
         self._open_pty()
         self._stop = threading.Event()
@@ -145,7 +147,10 @@ class PtyBridge:
         self.stop()
         if not self.unplugged:
             self._close_fds()
-        self._link_dir.cleanup()
+        if self._link_dir is not None:
+            self._link_dir.cleanup()
+        elif os.path.islink(self.link):
+            os.unlink(self.link)
 
     def __enter__(self) -> "PtyBridge":
         return self

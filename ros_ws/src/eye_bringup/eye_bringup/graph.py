@@ -103,6 +103,9 @@ class NodeSpec:
     arguments: tuple = ()
     ros_args: bool = True
     announces: str = ""
+    #: How ``ros2 launch``, which cannot read a program's output, tells it where to put what it announces:
+    #: the option is passed with the value the launch chose (e.g. ``--link PATH``).
+    announce_option: str = ""
     ready_timeout_s: float = 30.0
     cpus: tuple[int, ...] = ()
 
@@ -258,6 +261,15 @@ class Profile:
         changed = dataclasses.replace(spec, parameters={**spec.parameters, name: value})
         return dataclasses.replace(self, nodes=tuple(changed if n.name == node else n for n in self.nodes))
 
+    def with_override(self, item: str) -> Profile:
+        """This profile with one ``NODE.PARAM=VALUE`` override (VALUE parsed as YAML), as ``eye-graph --set`` and
+        the launch files' ``set`` argument give it."""
+        target, sep, value = item.partition("=")
+        node, dot, name = target.partition(".")
+        if not sep or not dot or not node or not name:
+            raise GraphError(f"a parameter override is NODE.PARAM=VALUE, got {item!r}")
+        return self.with_parameter(node, name, yaml.safe_load(value))
+
 
 def _field(mapping: dict, key: str, kind, where: str, default=dataclasses.MISSING):
     if key not in mapping:
@@ -297,6 +309,7 @@ def parse_profile(document: dict, source: str = "profile") -> Profile:
                         arguments=tuple(str(a) for a in _field(raw, "arguments", list, where, [])),
                         ros_args=_field(raw, "ros_args", bool, where, True),
                         announces=_field(raw, "announces", str, where, ""),
+                        announce_option=_field(raw, "announce_option", str, where, ""),
                         ready_timeout_s=_field(raw, "ready_timeout_s", float, where, 30.0),
                         cpus=tuple(_field(raw, "cpus", list, where, [])))
         if not all(isinstance(cpu, int) and not isinstance(cpu, bool) and cpu >= 0 for cpu in spec.cpus):
@@ -307,6 +320,8 @@ def parse_profile(document: dict, source: str = "profile") -> Profile:
             raise GraphError(f"{where}.respawn_max_per_minute: must be >= 1")
         if not spec.ros_args and (spec.parameters or spec.remappings or spec.namespace):
             raise GraphError(f"{where}: a program without ros_args takes no parameters, remappings or namespace")
+        if spec.announce_option and not spec.announces:
+            raise GraphError(f"{where}.announce_option: the node announces nothing")
         if spec.announces and spec.respawn:
             raise GraphError(f"{where}: a node that announces {spec.announces!r} cannot respawn")
         announced = {n.announces for n in nodes if n.announces}

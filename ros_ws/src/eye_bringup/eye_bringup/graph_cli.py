@@ -15,8 +15,6 @@ import json
 import signal
 import sys
 
-import yaml
-
 from eye_bringup.graph import GraphError, GraphRunner, load_profile, shipped_profiles
 
 
@@ -51,11 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
 def configured_profile(args):
     profile = load_profile(args.profile).select(args.only, args.exclude)
     for item in args.set:
-        target, sep, value = item.partition("=")
-        node, dot, name = target.partition(".")
-        if not sep or not dot or not node or not name:
-            raise GraphError(f"--set expects NODE.PARAM=VALUE, got {item!r}")
-        profile = profile.with_parameter(node, name, yaml.safe_load(value))
+        profile = profile.with_override(item)
     if args.real_time and args.sim_time:
         raise GraphError("--real-time and --sim-time exclude each other")
     if args.real_time:

@@ -22,7 +22,8 @@ from sensor_msgs.msg import JointState
 from eye_bringup import graph_cli
 from eye_bringup.bag import BagReader, BagWriter, make_qos
 from eye_bringup.graph import GraphError, GraphRunner, load_profile, parse_profile, resolve_executable, shipped_profiles
-from eye_bringup.launch_profile import launch_node_arguments
+from eye_bringup.launch_profile import (LAUNCH_ARGUMENTS, announced_defaults, launch_environment, launch_node_arguments,
+                                        launch_profile, robot_state_publisher_arguments)
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
 
@@ -139,10 +140,73 @@ def test_launch_files_parse_and_mirror_a_shipped_profile(launch_file):
     assert profile_name in shipped_profiles()
     assert launch_file.name == f"eye_{profile_name}.launch.py"
     profile = load_profile(profile_name)
-    arguments = launch_node_arguments(profile)
+    variables = announced_defaults(profile)
+    arguments = launch_node_arguments(profile, variables)
     assert [(a["package"], a["executable"], a["name"]) for a in arguments] == \
         [(n.package, n.executable, n.name) for n in profile.nodes]
-    assert [a["parameters"][0] for a in arguments] == [profile.node_parameters(n) for n in profile.nodes]
+    for spec, started in zip(profile.nodes, arguments):
+        assert ("parameters" in started) == spec.ros_args
+        if spec.ros_args:
+            assert started["remappings"] == list(spec.remappings.items()) and started["respawn"] is False
+            assert "${" not in yaml.safe_dump(started["parameters"])
+            if not variables:
+                assert started["parameters"] == [profile.node_parameters(spec)]
+
+
+def test_every_shipped_profile_has_its_launch_file():
+    assert sorted(p.name for p in (PACKAGE_DIR / "launch").glob("*.launch.py")) == \
+        sorted(f"eye_{name}.launch.py" for name in shipped_profiles())
+
+
+def test_launch_arguments_set_the_port_the_clock_the_domain_and_parameters():
+    hardware = load_profile("hardware")
+    changed = launch_profile(hardware, {"port": "/dev/ttyUSB1", "set": "saccade_planner.max_tension_n=15.0 "
+                                                                        "recorder.storage=sqlite3"})
+    assert changed.node("dynamixel_driver").parameters["port"] == "/dev/ttyUSB1"
+    assert changed.node("saccade_planner").parameters["max_tension_n"] == 15.0
+    assert changed.node("recorder").parameters["storage"] == "sqlite3"
+    assert launch_profile(hardware, {name: "" for name in LAUNCH_ARGUMENTS}) == hardware  # empty: the profile's
+    sim = load_profile("sim")
+    assert sim.lockstep
+    real = launch_profile(sim, {"use_sim_time": "false"})
+    assert not real.lockstep and not any(real.node_parameters(n).get("use_sim_time") for n in real.nodes)
+    assert all(launch_profile(hardware, {"use_sim_time": "true"}).node_parameters(n)["use_sim_time"]
+               for n in hardware.nodes)
+    assert launch_environment(hardware, {"domain_id": "7"}, {"ROS_DOMAIN_ID": "3"})["ROS_DOMAIN_ID"] == "7"
+    assert launch_environment(hardware, {}, {"ROS_DOMAIN_ID": "3"})["ROS_DOMAIN_ID"] == "3"
+    assert launch_environment(hardware, {}, {})["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    for values, named in (({"port": "/dev/ttyUSB1"}, "no dynamixel_driver"), ({"use_sim_time": "maybe"}, "true or false"),
+                          ({"set": "recorder.storage"}, "NODE.PARAM=VALUE"), ({"set": "nobody.x=1"}, "no node named")):
+        with pytest.raises(GraphError, match=named):
+            launch_profile(hardware.select(exclude=["dynamixel_driver"]) if "port" in values else hardware, values)
+    with pytest.raises(GraphError, match="domain_id"):
+        launch_environment(hardware, {"domain_id": "seven"}, {})
+
+
+def test_sim_pty_launches_eye_bus_behind_a_link_the_driver_opens():
+    profile = load_profile("sim_pty")
+    variables = announced_defaults(profile)
+    assert list(variables) == ["bus_port"]
+    started = {a["name"]: a for a in launch_node_arguments(profile, {"bus_port": "/tmp/lab_bus"})}
+    bus = started["fake_bus"]
+    assert "parameters" not in bus and bus["arguments"][-2:] == ["--link", "/tmp/lab_bus"]
+    assert bus["arguments"][:2] == ["fake", "--pty"]
+    assert started["dynamixel_driver"]["parameters"][0]["port"] == "/tmp/lab_bus"
+    document = yaml.safe_load((PACKAGE_DIR / "eye_bringup" / "profiles" / "sim_pty.yaml").read_text())
+    del document["nodes"][0]["announce_option"]
+    with pytest.raises(GraphError, match="announce_option"):
+        announced_defaults(parse_profile(document))
+
+
+def test_robot_state_publisher_follows_the_plants_angles_with_the_generated_urdf():
+    from eye_description.robot_urdf import URDF_PATH
+
+    sim = robot_state_publisher_arguments(load_profile("sim"))
+    assert sim["remappings"] == [("joint_states", "eye/angles")] and sim["parameters"][0]["use_sim_time"] is True
+    assert sim["parameters"][0]["robot_description"] == URDF_PATH.read_text()
+    twin = robot_state_publisher_arguments(load_profile("hardware"))
+    assert twin["remappings"] == [("joint_states", "eye/twin/angles")] and twin["parameters"][0]["use_sim_time"] is False
+    assert robot_state_publisher_arguments(load_profile("hardware").select(exclude=["plant_twin"])) is None
 
 
 def write_source_bag(path: Path, count: int = 100) -> None:

@@ -37,12 +37,12 @@ nodes:
   - name: plant_twin
     package: eye_plant_sim
     executable: plant_sim
+    parameters:
+      camera_rate_hz: 0.0   # the real camera is the robot's; nothing reads a twin's rendered frames
     remappings:
       eye/orientation: eye/twin/orientation
       eye/angles: eye/twin/angles
       eye/cable_tensions: eye/twin/cable_tensions
-      eye_camera/image_raw: eye/twin/image_raw
-      eye_camera/camera_info: eye/twin/camera_info
   - name: torsion_estimator
     package: eye_vision
     executable: torsion_estimator

@@ -3,7 +3,8 @@
 # outlives a driver crash, so a respawned driver takes torque at the motors' present position: this
 # is the profile for crash-recovery runs. With --cable-tensions the bus loads its motors with the
 # plant's eye/cable_tensions, as the in-process fake bus of the sim profile does.
-# eye-graph only: ros2 launch has no equivalent of "announces" (use the sim profile there).
+# ros2 launch cannot read the path eye-bus prints: there it passes --link PATH (announce_option), the
+# launch argument bus_port (default /tmp/eye_bringup_sim_pty_bus_port).
 # Real time, not lockstep: the bus process runs its motors on the host's clock, as real motors do.
 profile: sim_pty
 description: simulator with the fake bus on a pty, so the bus survives a driver crash
@@ -24,6 +25,7 @@ nodes:
     arguments: [fake, --pty, --baud, "1000000", --cable-tensions]
     ros_args: false
     announces: bus_port    # eye-bus prints the pty path as its first line
+    announce_option: --link
   - name: recorder
     package: eye_bringup
     executable: recorder
