@@ -52,11 +52,12 @@ process dies without that.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -70,6 +71,7 @@ from eye_description.description import load_description
 from eye_description.diagnostics import RateLog, declare_rate_thresholds, status
 from eye_description.frames import MUSCLES
 from eye_description.node_main import spin_node
+from eye_description.parameters import declare
 from eye_description.rate_monitor import ERROR, OK, WARN, RateMonitor
 
 from . import units
@@ -100,7 +102,7 @@ class DynamixelDriverNode(Node):
         self.spindle_radius_m = description.cables.spindle_radius_m
         safety = description.safety
         max_tension_n = description.cables.max_tension_n
-        p = self._declare
+        p = functools.partial(declare, self)
         port_name = p("port", FAKE_PORT, "serial device (/dev/ttyUSB0, /dev/serial/by-id/...) or 'fake'", read_only=True)
         baud = p("baud", 1_000_000, "bus bit rate, bps (dynamixel_sdk-supported rates)", (9600, 4_500_000),
                  read_only=True)
@@ -216,16 +218,6 @@ class DynamixelDriverNode(Node):
         self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
 
     # -- parameters ---------------------------------------------------------------------------
-    def _declare(self, name, default, description, value_range=None, read_only=False):
-        descriptor = ParameterDescriptor(description=description, read_only=read_only)
-        if value_range is not None:
-            low, high = value_range
-            if isinstance(default, float):
-                descriptor.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high))]
-            else:
-                descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
-        return self.declare_parameter(name, default, descriptor).value
-
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         changes = {}
         for parameter in parameters:

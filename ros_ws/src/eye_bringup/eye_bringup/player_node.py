@@ -29,50 +29,36 @@ import time
 
 import rclpy
 from builtin_interfaces.msg import Time
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 
 from eye_bringup.bag import BagError, BagReader, is_command_topic
 from eye_bringup.topic_monitor import message_type
-from eye_bringup.ros_interop import DDS_MATCH_SETTLE_S, from_bag_qos, string_array_parameter
+from eye_bringup.ros_interop import DDS_MATCH_SETTLE_S, from_bag_qos
 from eye_description.node_main import spin_node
+from eye_description.parameters import declare, declare_string_array
 
 
 class Player(Node):
     def __init__(self, **kwargs):
         super().__init__("player", **kwargs)
         fixed = {"read_only": True}
-        self.declare_parameter("bag", "", ParameterDescriptor(description="bag directory to play", **fixed))
-        self.declare_parameter("rate", 1.0, ParameterDescriptor(
-            description="playback speed factor",
-            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=100.0, step=0.0)], **fixed))
-        self.declare_parameter("loop", False, ParameterDescriptor(description="start over at the end", **fixed))
-        self.declare_parameter("topics", Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING_ARRAY, description="topics to play; empty: all", **fixed))
-        self.declare_parameter("publish_clock", False, ParameterDescriptor(
-            description="publish /clock from the bag's time", **fixed))
-        self.declare_parameter("clock_rate_hz", 100.0, ParameterDescriptor(
-            description="/clock publishing rate, Hz",
-            floating_point_range=[FloatingPointRange(from_value=1.0, to_value=1000.0, step=0.0)], **fixed))
-        self.declare_parameter("wait_for_subscribers_s", 0.0, ParameterDescriptor(
-            description="wait up to this long for a subscriber on every topic, s",
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=600.0, step=0.0)], **fixed))
-        self.declare_parameter("exit_when_done", True, ParameterDescriptor(
-            description="stop the node when playback ends", **fixed))
+        path = declare(self, "bag", "", "bag directory to play", **fixed)
+        self._rate = declare(self, "rate", 1.0, "playback speed factor", (0.01, 100.0), **fixed)
+        self._loop = declare(self, "loop", False, "start over at the end", **fixed)
+        chosen = set(declare_string_array(self, "topics", "topics to play; empty: all", **fixed))
+        publish_clock = declare(self, "publish_clock", False, "publish /clock from the bag's time", **fixed)
+        self._clock_period = 1.0 / declare(self, "clock_rate_hz", 100.0, "/clock publishing rate, Hz", (1.0, 1000.0),
+                                           **fixed)
+        self._wait_s = declare(self, "wait_for_subscribers_s", 0.0,
+                               "wait up to this long for a subscriber on every topic, s", (0.0, 600.0), **fixed)
+        self.exit_when_done = declare(self, "exit_when_done", True, "stop the node when playback ends",
+                                      **fixed) and not self._loop
 
-        path = self.get_parameter("bag").value
         if not path:
             raise ValueError("parameter bag is required (the bag directory to play)")
         self._reader = BagReader(path)
-        self._rate = self.get_parameter("rate").value
-        self._loop = self.get_parameter("loop").value
-        self._clock_period = 1.0 / self.get_parameter("clock_rate_hz").value
-        self._wait_s = self.get_parameter("wait_for_subscribers_s").value
-        self.exit_when_done = self.get_parameter("exit_when_done").value and not self._loop
-        chosen = set(string_array_parameter(self, "topics"))
         infos = self._reader.topics
         if unknown := chosen - set(infos):
             raise ValueError(f"topics not in the bag {path}: {sorted(unknown)} (it has {sorted(infos)})")
@@ -86,8 +72,7 @@ class Player(Node):
             info = infos[topic]
             qos = from_bag_qos(info.qos[0], min_depth=100) if info.qos else QoSProfile(depth=100)
             self._topic_publishers[topic] = self.create_publisher(message_type(info.msgtype), topic, qos)
-        self._clock_publisher = self.create_publisher(Clock, "/clock", 10) if self.get_parameter("publish_clock").value \
-            else None
+        self._clock_publisher = self.create_publisher(Clock, "/clock", 10) if publish_clock else None
         self.published = 0
         self._first_ns = 0
         self.done = threading.Event()

@@ -53,18 +53,17 @@ import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
-from rclpy.parameter import Parameter
 
 from eye_bringup.bag import (STORAGES, BagError, BagWriter, DiskLimits, PublicationGaps, QueuedBagWriter,
                              recording_health)
 from eye_bringup.topic_monitor import message_type
-from eye_bringup.ros_interop import subscription_qos, to_bag_qos, string_array_parameter
+from eye_bringup.ros_interop import subscription_qos, to_bag_qos
 from eye_description.diagnostics import RateLog, declare_rate_thresholds
 from eye_description.node_main import WithMessageInfo, spin_node
+from eye_description.parameters import declare, declare_string_array
 from eye_description.rate_monitor import OK
 
 
@@ -85,45 +84,30 @@ class Recorder(Node):
     def __init__(self, **kwargs):
         super().__init__("recorder", **kwargs)
         fixed = {"read_only": True}
-        string_array = ParameterType.PARAMETER_STRING_ARRAY
-        self.declare_parameter("output", "", ParameterDescriptor(description="bag directory to create", **fixed))
-        self.declare_parameter("storage", "mcap", ParameterDescriptor(
-            description="rosbag2 storage plugin: mcap or sqlite3", **fixed))
-        self.declare_parameter("topics", Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-            type=string_array, description="topics to record; empty: all but exclude", **fixed))
-        self.declare_parameter("types", Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-            type=string_array, description="topic=pkg/msg/Type pairs known in advance", **fixed))
-        self.declare_parameter("exclude", list(DEFAULT_EXCLUDE), ParameterDescriptor(
-            type=string_array, description="topics not recorded when topics is empty", **fixed))
-        self.declare_parameter("queue_depth", 5000, ParameterDescriptor(
-            description="subscription keep-last depth per topic",
-            integer_range=[IntegerRange(from_value=1, to_value=100000, step=1)], **fixed))
-        self.declare_parameter("discovery_period_s", 0.5, ParameterDescriptor(
-            description="period of the search for new topics, s",
-            floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0, step=0.0)], **fixed))
-        self.declare_parameter("flush_period_s", 1.0, ParameterDescriptor(
-            description="how often the bag is written out to disk, s (what a SIGKILL can lose at most)",
-            floating_point_range=[FloatingPointRange(from_value=0.05, to_value=600.0, step=0.0)], **fixed))
-        self.declare_parameter("metadata", Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-            type=string_array, description="key=value pairs for the bag's custom_data", **fixed))
-        mebibytes = [IntegerRange(from_value=0, to_value=1 << 30, step=1)]
-        self.declare_parameter("disk_warn_mb", DiskLimits.warn_bytes >> 20, ParameterDescriptor(
-            description="warn when the bag's disk has less free space, MiB", integer_range=mebibytes, **fixed))
-        self.declare_parameter("disk_stop_mb", DiskLimits.stop_bytes >> 20, ParameterDescriptor(
-            description="stop recording cleanly (or do not start) below this free space, MiB",
-            integer_range=mebibytes, **fixed))
+        output = declare(self, "output", "", "bag directory to create", **fixed)
+        storage = declare(self, "storage", "mcap", "rosbag2 storage plugin: mcap or sqlite3", **fixed)
+        topics = declare_string_array(self, "topics", "topics to record; empty: all but exclude", **fixed)
+        types = declare_string_array(self, "types", "topic=pkg/msg/Type pairs known in advance", **fixed)
+        exclude = declare(self, "exclude", list(DEFAULT_EXCLUDE), "topics not recorded when topics is empty", **fixed)
+        self._depth = declare(self, "queue_depth", 5000, "subscription keep-last depth per topic", (1, 100000), **fixed)
+        discovery_period_s = declare(self, "discovery_period_s", 0.5, "period of the search for new topics, s",
+                                     (0.05, 60.0), **fixed)
+        flush_period_s = declare(self, "flush_period_s", 1.0, "how often the bag is written out to disk, s (what a "
+                                 "SIGKILL can lose at most)", (0.05, 600.0), **fixed)
+        metadata = declare_string_array(self, "metadata", "key=value pairs for the bag's custom_data", **fixed)
+        disk_warn_mb = declare(self, "disk_warn_mb", DiskLimits.warn_bytes >> 20,
+                               "warn when the bag's disk has less free space, MiB", (0, 1 << 30), **fixed)
+        disk_stop_mb = declare(self, "disk_stop_mb", DiskLimits.stop_bytes >> 20,
+                               "stop recording cleanly (or do not start) below this free space, MiB", (0, 1 << 30),
+                               **fixed)
 
-        storage = self.get_parameter("storage").value
         if storage not in STORAGES:
             raise ValueError(f"parameter storage must be one of {sorted(STORAGES)}, got {storage!r}")
-        output = self.get_parameter("output").value or datetime.datetime.now(datetime.timezone.utc).strftime(
-            "eye_%Y%m%d_%H%M%S")
-        self._wanted = {self.resolve_topic_name(t) for t in string_array_parameter(self, "topics")}
-        self._given_types = {self.resolve_topic_name(k): v
-                             for k, v in _pairs(string_array_parameter(self, "types"), "types").items()}
-        self._exclude = {self.resolve_topic_name(t) for t in self.get_parameter("exclude").value}
-        self._depth = self.get_parameter("queue_depth").value
-        custom = _pairs(string_array_parameter(self, "metadata"), "metadata")
+        output = output or datetime.datetime.now(datetime.timezone.utc).strftime("eye_%Y%m%d_%H%M%S")
+        self._wanted = {self.resolve_topic_name(t) for t in topics}
+        self._given_types = {self.resolve_topic_name(k): v for k, v in _pairs(types, "types").items()}
+        self._exclude = {self.resolve_topic_name(t) for t in exclude}
+        custom = _pairs(metadata, "metadata")
         custom.setdefault("recorder", "eye_bringup/recorder")
 
         self.bag_path = output
@@ -132,11 +116,10 @@ class Recorder(Node):
         self._gaps = PublicationGaps()
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._rate_log = RateLog(self)
-        disk = DiskLimits(warn_bytes=self.get_parameter("disk_warn_mb").value << 20,
-                          stop_bytes=self.get_parameter("disk_stop_mb").value << 20)
+        disk = DiskLimits(warn_bytes=disk_warn_mb << 20, stop_bytes=disk_stop_mb << 20)
         self._writer = QueuedBagWriter(lambda: BagWriter(output, storage, custom_data=custom),
                                       on_error=self.get_logger().error,
-                                      flush_period_s=self.get_parameter("flush_period_s").value,
+                                      flush_period_s=flush_period_s,
                                       rate_thresholds=declare_rate_thresholds(self),
                                       on_failure=self._on_writer_failure, on_warning=self.get_logger().warning,
                                       disk=disk)
@@ -145,7 +128,7 @@ class Recorder(Node):
 
         self._discover()
         steady = Clock(clock_type=ClockType.STEADY_TIME)  # discovery must not wait for /clock under sim time
-        self.create_timer(self.get_parameter("discovery_period_s").value, self._discover, clock=steady)
+        self.create_timer(discovery_period_s, self._discover, clock=steady)
         self.create_timer(1.0, self._publish_diagnostics, clock=steady)
         self.get_logger().info(f"recording to {output} ({storage}); topics: "
                                f"{sorted(self._wanted) if self._wanted else 'all'}")

@@ -1,4 +1,4 @@
-"""Helpers shared by the recorder, the player and eye-demo (shell: imports rclpy): QoS, matching, parameters.
+"""Helpers shared by the recorder, the player and eye-demo (shell: imports rclpy): QoS and matching.
 
 Converts QoS profiles between rclpy and the rosbags metadata form (policy
 enums by name, durations as ``(sec, nsec)``; rmw's infinite duration stays
@@ -10,8 +10,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from rclpy.duration import Duration
-from rclpy.exceptions import ParameterUninitializedException
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 
@@ -75,9 +73,3 @@ def subscription_qos(offered: Sequence[QoSProfile], depth: int) -> QoSProfile:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
-def string_array_parameter(node: Node, name: str) -> list[str]:
-    """A declared string-array parameter without default: its value, or [] when it was not given."""
-    try:
-        return list(node.get_parameter(name).value or [])
-    except ParameterUninitializedException:
-        return []
