@@ -35,9 +35,9 @@ EXIT_BAD_CONFIGURATION = 2
 def make_executor(context: rclpy.Context | None = None) -> Executor:
     """The executor every node of the project spins in: rclpy's EventsExecutor.
 
-    Its wait and dispatch are C++: a message received and one published cost about 0.45 ms of CPU
-    against 1.1 ms with ``SingleThreadedExecutor``, whose Python wait set is rebuilt for every
-    callback (two nodes answering each other, measured on a loaded 2-core host). At the lockstep
+    Its wait and dispatch are C++: a message received and one published cost less than half the CPU
+    they cost with ``SingleThreadedExecutor``, whose Python wait set is rebuilt for every callback
+    (two nodes answering each other; the eye_bringup README has the figures). At the lockstep
     graph's 200 Hz, with every node woken by /clock and the state topics, that is most of each
     node's CPU. It is ``rclpy.experimental`` in Jazzy; the node tests run on it.
     """

@@ -126,8 +126,8 @@ class FaultInjection:
 
 #: Integration substep of the emulated motors, s: the firmware's control period. The plant's own studies
 #: integrate the same model at 0.25 ms; at 1 ms a 0.5 rad step differs from that by a few mrad while it
-#: moves and not at all once settled (test_dynamixel_fake_motor_substep), and costs a quarter of the CPU:
-#: the in-process fake bus then leaves the graph's other nodes their share of a 2-core machine.
+#: moves and not at all once settled (test_dynamixel_fake_motor_substep), and costs a quarter of the CPU,
+#: which the in-process fake bus leaves to the graph's other nodes.
 EMULATION_SUBSTEP_S = CONTROL_PERIOD_S
 
 

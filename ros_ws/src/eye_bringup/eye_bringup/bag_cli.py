@@ -7,7 +7,7 @@ recorder was killed outright (no ``metadata.yaml``), from what reached the disk 
 each of its storage files (a split bag's too), skipping corrupt records and saying
 which; it exits 1 if it skipped a corrupt record (the bag is rebuilt all the same).
 ``eye-bag bench [--storage mcap|sqlite3] [--json]`` times the recorder's write
-path on this machine (CDR trim of rclpy-serialized bytes + rosbags write, through
+path on the host it runs on (CDR trim of rclpy-serialized bytes + rosbags write, through
 the queued writer thread): 1 kHz-style JointState and 640×480 rgb8 images, and
 prints messages/s and MB/s, to show the writer is not the recorder's bottleneck.
 """

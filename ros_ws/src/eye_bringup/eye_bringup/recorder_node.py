@@ -34,8 +34,8 @@ Parameters (all fixed once the node runs):
   the graph (needed when a topic carries several types).
   ``exclude`` (string[]): topics not recorded when ``topics`` is empty.
   ``queue_depth`` (int): subscription keep-last depth (messages buffered per topic): 5000, so a
-  1 kHz topic rides out 5 s of the recorder's Python side stalling (with 1000, one CI run of the
-  60 s test lost 535 of 60,000 states); 120 MB resident at 1 kHz states + 30 Hz VGA images.
+  1 kHz topic rides out 5 s of the recorder's Python side stalling (a 1 s queue lost states on a
+  loaded machine: eye_bringup README); 120 MB resident at 1 kHz states + 30 Hz VGA images.
   ``discovery_period_s`` (double): how often the graph is searched for new topics.
   ``flush_period_s`` (double): how often the bag is written out; a recorder killed outright
   (SIGKILL, power loss) loses at most this much, and ``eye-bag recover`` rebuilds the bag.
