@@ -52,11 +52,12 @@ process dies without that.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -70,10 +71,13 @@ from eye_description.description import load_description
 from eye_description.diagnostics import RateLog, declare_rate_thresholds, status
 from eye_description.frames import MUSCLES
 from eye_description.node_main import spin_node
+from eye_description.parameters import declare
 from eye_description.rate_monitor import ERROR, OK, WARN, RateMonitor
 
-from .driver import ControlMode, DriverConfig, DriverError, DynamixelDriver
-from .fake_bus import FakeBus, by_joint, load_torque_from_tensions
+from . import units
+from .driver import MAX_CURRENT_LIMIT_A, ControlMode, DriverConfig, DriverError, DynamixelDriver
+from .cable_load import subscribe_cable_tensions
+from .fake_bus import FakeBus, by_joint
 from .port import FAKE_PORT, PortError, open_port
 from .safety import TensionLimits
 from .trajectory import PLAN_STARTS, MotorPlan, PlanError, plan_start
@@ -98,7 +102,7 @@ class DynamixelDriverNode(Node):
         self.spindle_radius_m = description.cables.spindle_radius_m
         safety = description.safety
         max_tension_n = description.cables.max_tension_n
-        p = self._declare
+        p = functools.partial(declare, self)
         port_name = p("port", FAKE_PORT, "serial device (/dev/ttyUSB0, /dev/serial/by-id/...) or 'fake'", read_only=True)
         baud = p("baud", 1_000_000, "bus bit rate, bps (dynamixel_sdk-supported rates)", (9600, 4_500_000),
                  read_only=True)
@@ -130,7 +134,8 @@ class DynamixelDriverNode(Node):
                                (-math.pi, math.pi), read_only=True),
             current_limit_a=p("current_limit_a", safety.current_limit_a,
                               "largest goal current and the motors' Current Limit, A (default: the description's "
-                              "safety_settings, the tension cap)", (0.003, 3.209), read_only=True),
+                              "safety_settings, the tension cap)", (float(units.current_to_a(1)), MAX_CURRENT_LIMIT_A),
+                              read_only=True),
             max_velocity_rad_s=p("max_velocity_rad_s", min(7.9, safety.velocity_limit_rad_s),
                                  "largest rate of change of the written goal position, rad/s (at most the motors' "
                                  "Velocity Limit)", (0.01, safety.velocity_limit_rad_s)),
@@ -204,7 +209,8 @@ class DynamixelDriverNode(Node):
             self.motion_pub = self.create_publisher(JointTrajectory, "eye/motor_motion", 10)
             self._last_motion: JointTrajectory | None = None
         elif self.fake_bus is not None:
-            self.create_subscription(JointState, "eye/cable_tensions", self._on_cable_tensions, 10)
+            subscribe_cable_tensions(self, self.fake_bus, self.driver.config.joint_names, self.spindle_radius_m,
+                                     lambda problem: self._bad("eye/cable_tensions", problem))
         self.create_service(SetBool, "eye/torque_enable", self._on_torque_enable)
         self.create_service(Trigger, "eye/reboot", self._on_reboot)
         self.create_service(Trigger, "eye/reset_fault", self._on_reset_fault)
@@ -212,16 +218,6 @@ class DynamixelDriverNode(Node):
         self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
 
     # -- parameters ---------------------------------------------------------------------------
-    def _declare(self, name, default, description, value_range=None, read_only=False):
-        descriptor = ParameterDescriptor(description=description, read_only=read_only)
-        if value_range is not None:
-            low, high = value_range
-            if isinstance(default, float):
-                descriptor.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high))]
-            else:
-                descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
-        return self.declare_parameter(name, default, descriptor).value
-
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         changes = {}
         for parameter in parameters:
@@ -292,25 +288,11 @@ class DynamixelDriverNode(Node):
             return
         points = list(msg.points)
         try:
-            if not points:
-                raise PlanError("no points")
-            times = [_stamp_to_s(point.time_from_start) for point in points]
-            positions = [list(point.positions) for point in points]
-            velocities = [list(point.velocities) for point in points]
-            currents = [list(point.effort) for point in points]
-            use_velocities = any(velocities)
-            if times[0] > 0.0:  # ramp from the present goal, as ROS trajectory controllers do
-                rows = [self.driver.config.joint_names.index(n) if n in self.driver.config.joint_names else -1
-                        for n in msg.joint_names]
-                if -1 in rows:
-                    raise PlanError(f"unknown joint names in {list(msg.joint_names)}")
-                times.insert(0, 0.0)
-                positions.insert(0, [self.driver.goal_position_rad[r] for r in rows])
-                velocities.insert(0, [0.0] * len(rows) if use_velocities else [])
-                currents.insert(0, currents[0])
-            plan = MotorPlan.build(msg.joint_names, start, times, positions,
-                                   velocities if use_velocities else None, currents,
-                                   known_joints=self.driver.config.joint_names)
+            plan = MotorPlan.build(msg.joint_names, start, [_stamp_to_s(point.time_from_start) for point in points],
+                                   [point.positions for point in points], [point.velocities for point in points],
+                                   [point.effort for point in points], known_joints=self.driver.config.joint_names,
+                                   ramp_from_rad=dict(zip(self.driver.config.joint_names,
+                                                          self.driver.goal_position_rad)))
         except (PlanError, ValueError, TypeError) as error:
             self.driver.counts["rejected_trajectory"] += 1
             self._bad("eye/motor_trajectory", str(error))
@@ -347,13 +329,6 @@ class DynamixelDriverNode(Node):
             message.points.append(point)
         self.motion_pub.publish(message)
         self._last_motion = message
-
-    def _on_cable_tensions(self, msg: JointState) -> None:
-        try:
-            self.fake_bus.set_load_torque(load_torque_from_tensions(msg.name, msg.effort, self.driver.config.joint_names,
-                                                                    self.spindle_radius_m))
-        except ValueError as error:
-            self._bad("eye/cable_tensions", str(error))
 
     def _on_torque_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         try:
