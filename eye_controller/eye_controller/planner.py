@@ -15,7 +15,7 @@ Pipeline of :meth:`SaccadePlanner.plan` (paper 001 §III.E with the issue's fixe
    exact equilibria at ``s_j`` along it (the two ends and, for longer paths, points every
    8° or less between). Each local model
    is moved into one global chart, ``x = [η, ω, motor states]`` with ``R = R₀ exp(η^)``,
-   by ``ξ_η ≈ J_r(η_j)(η − η_j)`` (the right Jacobian of SO(3), derived here), and
+   by ``ξ_η ≈ J_r(η_j)(η − η_j)`` (:func:`eye_plant_sim.so3.right_jacobian`), and
    discretised by first-order hold at the knot period. The model of each knot
    interval blends the two neighbouring points by the path progress
    ``s = η·η_g/|η_g|²``; the progress is guessed as a minimum-jerk profile delayed by
@@ -184,20 +184,6 @@ def refusal(reason: str, detail: str, plan_time_s: float = 0.0, **fields) -> Sac
     return SaccadePlan(False, reason, detail or REFUSAL_REASONS[reason], plan_time_s=plan_time_s, **fields)
 
 
-def right_jacobian(phi: np.ndarray) -> np.ndarray:
-    """``J_r(φ)`` of SO(3) (3×3): ``exp(φ + δ) ≈ exp(φ) exp((J_r δ)^)``.
-
-    ``J_r = I − (1 − cos θ)/θ² φ^ + (θ − sin θ)/θ³ φ^²`` (the inverse of the plant's ``J_r⁻¹``).
-    """
-    phi = np.asarray(phi, dtype=float)
-    angle = float(np.linalg.norm(phi))
-    skew = so3.hat(phi)
-    if angle < 1e-4:
-        return np.eye(3) - 0.5 * skew + skew @ skew / 6.0
-    return (np.eye(3) - (1.0 - np.cos(angle)) / angle ** 2 * skew
-            + (angle - np.sin(angle)) / angle ** 3 * skew @ skew)
-
-
 @dataclass(frozen=True)
 class _GlobalPoint:
     """One operating point in the global chart, discretised: the pieces of an affine knot model."""
@@ -215,7 +201,7 @@ class _GlobalPoint:
 def _to_global(point: OperatingPoint, eta: np.ndarray, progress: float, period_s: float) -> _GlobalPoint:
     n = point.a.shape[0]
     chart, chart_inverse = np.eye(n), np.eye(n)
-    chart[:3, :3] = right_jacobian(eta)               # local ξ_η = J_r(η_j)(η − η_j)
+    chart[:3, :3] = so3.right_jacobian(eta)           # local ξ_η = J_r(η_j)(η − η_j)
     chart_inverse[:3, :3] = so3.right_jacobian_inverse(eta)
     phi, gamma0, gamma1 = first_order_hold(point.a, point.b, period_s)
     transition = chart_inverse @ phi @ chart

@@ -142,19 +142,6 @@ def test_free_torsion_picks_the_cheapest_equilibrium_pointing_at_the_target(plan
             assert plan.costs["total"] <= alternative.costs["total"] + 1e-9
 
 
-def test_right_jacobian_inverts_the_plants_inverse_and_linearises_exp():
-    from eye_controller.planner import right_jacobian
-    from eye_plant_sim import so3
-
-    rng = np.random.default_rng(0)
-    for phi in [np.zeros(3), 1e-6 * rng.normal(size=3), rng.normal(size=3) * 0.4, np.array([0.0, 0.0, 1.2])]:
-        inverse = so3.right_jacobian_inverse_apply(np.broadcast_to(phi, (3, 3)), np.eye(3)).T
-        np.testing.assert_allclose(right_jacobian(phi) @ inverse, np.eye(3), atol=1e-9)
-        delta = 1e-6 * rng.normal(size=3)
-        exact = (so3.exp(phi).T @ so3.exp(phi + delta))
-        np.testing.assert_allclose(exact, so3.exp(right_jacobian(phi) @ delta), atol=1e-11)
-
-
 def test_path_cost_keeps_the_predicted_orientation_near_the_single_axis_path(plant):
     """From an eccentric start the paper's cost alone lets the path bow out; J_path pulls it back."""
     from dataclasses import replace

@@ -15,20 +15,22 @@ spindle angles ``u`` (rad, :data:`~eye_description.frames.MUSCLES` order; positi
 
 Integrators
 -----------
-- :func:`step` — fixed-step Runge–Kutta–Munthe-Kaas of order 4 (RKMK4): the stages move on the
-  group by ``R_n exp(θ^)`` with ``θ̇ = J_r(θ)^{-1} ω``, so ``R`` only ever changes by products
-  with exact (Rodrigues) rotations and stays orthonormal to round-off. 1 kHz by default.
+- :func:`step` — fixed-step Runge–Kutta–Munthe-Kaas of order 4 (RKMK4,
+  :func:`eye_plant_sim.so3.rkmk4_step`): the stages move on the group by ``R_n exp(θ^)`` with
+  ``θ̇ = J_r(θ)^{-1} ω``, so ``R`` only ever changes by products with exact (Rodrigues) rotations
+  and stays orthonormal to round-off. 1 kHz by default.
   Batches: ``R (B, 3, 3)``, ``ω (B, 3)``, ``u (B, 6)``; for parameter sweeps the cable stiffness,
   damping and rest lengths may also be per-eye arrays ((B, 1), (B, 1), (B, 6)) in
-  :meth:`EyeModel.from_description` overrides. :class:`SingleEyeStepper` is the same step for one
-  eye with the 3-vector algebra on floats.
+  :meth:`EyeModel.from_description` overrides.
+- :class:`SingleEyeStepper` — the same scheme for one eye with the 3-vector algebra on floats: the
+  one second copy of RKMK4, kept because it is measured several times faster for one eye (its
+  docstring; ``eye-sim bench``; README, "Measured"), which is the plant node's 1 kHz loop.
 - :func:`simulate_reference` — scipy ``solve_ivp`` (DOP853, tight tolerances) on the quaternion and
   ω, for bounding the fixed step's error and checking energy conservation.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -229,38 +231,21 @@ class EyeModel:
 
 
 def step(model: EyeModel, rotation: np.ndarray, omega: np.ndarray, motor_rad: np.ndarray, dt_s: float):
-    """One RKMK4 step of length ``dt_s`` with the motor angles held (zero-order hold).
+    """One RKMK4 step (:func:`eye_plant_sim.so3.rkmk4_step`, state ω) of length ``dt_s`` with the
+    motor angles held (zero-order hold).
 
     Returns the new ``(rotation, omega, tensions)``; tensions are at the start of the step.
     """
-    half = 0.5 * dt_s
-    a1, tension = model.angular_acceleration(rotation, omega, motor_rad)
-    omega2 = omega + half * a1
-    theta2 = half * omega
-    k2 = so3.right_jacobian_inverse_apply(theta2, omega2)
-    a2, _ = model.angular_acceleration(rotation @ so3.exp(theta2), omega2, motor_rad)
-    omega3 = omega + half * a2
-    theta3 = half * k2
-    k3 = so3.right_jacobian_inverse_apply(theta3, omega3)
-    a3, _ = model.angular_acceleration(rotation @ so3.exp(theta3), omega3, motor_rad)
-    omega4 = omega + dt_s * a3
-    theta4 = dt_s * k3
-    k4 = so3.right_jacobian_inverse_apply(theta4, omega4)
-    a4, _ = model.angular_acceleration(rotation @ so3.exp(theta4), omega4, motor_rad)
-    theta = (dt_s / 6.0) * (omega + 2.0 * k2 + 2.0 * k3 + k4)
-    new_rotation = rotation @ so3.exp(theta)
-    new_omega = omega + (dt_s / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-    return new_rotation, new_omega, tension
+    def rates(stage_rotation, stage_omega):
+        acceleration, tension = model.angular_acceleration(stage_rotation, stage_omega, motor_rad)
+        return stage_omega, acceleration, tension
+
+    return so3.rkmk4_step(rotation, omega, rates, dt_s)
 
 
 def _exp_floats(x: float, y: float, z: float) -> list[list[float]]:
     """Rodrigues' formula on plain floats (the single-eye fast path of :func:`so3.exp`)."""
-    angle2 = x * x + y * y + z * z
-    if angle2 < 1e-12:
-        a, b = 1.0 - angle2 / 6.0, 0.5 - angle2 / 24.0
-    else:
-        angle = math.sqrt(angle2)
-        a, b = math.sin(angle) / angle, (1.0 - math.cos(angle)) / angle2
+    a, b = so3.rodrigues_coefficients(x * x + y * y + z * z)
     return [[1.0 - b * (y * y + z * z), -a * z + b * x * y, a * y + b * x * z],
             [a * z + b * x * y, 1.0 - b * (x * x + z * z), -a * x + b * y * z],
             [-a * y + b * x * z, a * x + b * y * z, 1.0 - b * (x * x + y * y)]]
@@ -268,25 +253,11 @@ def _exp_floats(x: float, y: float, z: float) -> list[list[float]]:
 
 def _jr_inverse_floats(px, py, pz, vx, vy, vz):
     """``J_r(φ)^{-1} v`` on plain floats (the single-eye fast path of :func:`so3.right_jacobian_inverse_apply`)."""
-    angle2 = px * px + py * py + pz * pz
-    if angle2 < 1e-8:
-        coefficient = 1.0 / 12.0 + angle2 / 720.0
-    else:
-        angle = math.sqrt(angle2)
-        coefficient = 1.0 / angle2 - (1.0 + math.cos(angle)) / (2.0 * angle * math.sin(angle))
+    coefficient = so3.right_jacobian_inverse_coefficient(px * px + py * py + pz * pz)
     cx, cy, cz = py * vz - pz * vy, pz * vx - px * vz, px * vy - py * vx
     return (vx + 0.5 * cx + coefficient * (py * cz - pz * cy),
             vy + 0.5 * cy + coefficient * (pz * cx - px * cz),
             vz + 0.5 * cz + coefficient * (px * cy - py * cx))
-
-
-def _rodrigues_coefficients(x: float, y: float, z: float) -> tuple[float, float]:
-    """``a = sin θ / θ`` and ``b = (1 − cos θ) / θ²`` of Rodrigues' formula, on floats."""
-    angle2 = x * x + y * y + z * z
-    if angle2 < 1e-12:
-        return 1.0 - angle2 / 6.0, 0.5 - angle2 / 24.0
-    angle = math.sqrt(angle2)
-    return math.sin(angle) / angle, (1.0 - math.cos(angle)) / angle2
 
 
 #: I, the three generators [e_k]× and their products [e_k]×[e_l]×: exp(θ^) = I + a Σ θ_k [e_k]× + b Σ θ_k θ_l [e_k]×[e_l]×.
@@ -298,7 +269,8 @@ class SingleEyeStepper:
     """The RKMK4 step of :func:`step` for one eye, with the 3-vector algebra on plain floats.
 
     Numerically the same scheme as :func:`step` (tests hold them together); it exists because for a
-    single eye numpy's per-call overhead, not arithmetic, dominates (measured: about 4x faster).
+    single eye numpy's per-call overhead, not arithmetic, dominates: measured 7 times faster than
+    :func:`step` on one eye (eye_plant_sim README, "Measured").
     The stage orientations ``R exp(θ^)`` enter the cable model only through the linear features
     ``L vec(R exp(θ^))`` (:class:`EyeModel`), and Rodrigues' formula is linear in 13 fixed matrices, so
     once per step the features of ``R`` times each of them are computed and every stage is one
@@ -389,7 +361,7 @@ class SingleEyeStepper:
         passive = bool(self.model.orbital_stiffness_n_m_per_rad)
 
         def stage(x, y, z):
-            a, b = _rodrigues_coefficients(x, y, z)
+            a, b = so3.rodrigues_coefficients(x * x + y * y + z * z)
             ax, ay, az = a * x, a * y, a * z
             bx, by, bz = b * x, b * y, b * z
             coefficients = [1.0, ax, ay, az, bx * x, bx * y, bx * z, by * x, by * y, by * z, bz * x, bz * y, bz * z]

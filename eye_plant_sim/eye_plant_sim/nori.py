@@ -152,21 +152,14 @@ class TwoTendonEye:
         d = so3.cross(so3.cross(c, e), e)
         return so3.cross(e, d / np.linalg.norm(d, axis=-1, keepdims=True))
 
-    def _rkmk4(self, rotation, v1, v2, dt):
-        k1 = self.body_velocity(rotation, v1, v2)
-        w2 = self.body_velocity(rotation @ so3.exp(0.5 * dt * k1), v1, v2)
-        k2 = so3.right_jacobian_inverse_apply(0.5 * dt * k1, w2)
-        w3 = self.body_velocity(rotation @ so3.exp(0.5 * dt * k2), v1, v2)
-        k3 = so3.right_jacobian_inverse_apply(0.5 * dt * k2, w3)
-        w4 = self.body_velocity(rotation @ so3.exp(dt * k3), v1, v2)
-        k4 = so3.right_jacobian_inverse_apply(dt * k3, w4)
-        return rotation @ so3.exp(dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4))
-
     def run_phase(self, rotation, v1, v2, duration_s: float, steps: int = 20) -> np.ndarray:
-        """Integrate constant tendon velocities for ``duration_s``."""
+        """Integrate constant tendon velocities for ``duration_s`` (RKMK4, :func:`eye_plant_sim.so3.rkmk4_step`)."""
+        def rates(stage_rotation, _):
+            return self.body_velocity(stage_rotation, v1, v2), None, None
+
         dt = duration_s / steps
         for _ in range(steps):
-            rotation = self._rkmk4(rotation, v1, v2, dt)
+            rotation = so3.rkmk4_step(rotation, None, rates, dt)[0]
         return rotation
 
     def run_path(self, rotation, path, travel_m, steps_per_phase: int = 20) -> np.ndarray:

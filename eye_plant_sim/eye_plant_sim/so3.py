@@ -1,14 +1,24 @@
-"""Small SO(3) helpers, vectorised over leading axes: hat, exp, right-Jacobian inverse.
+"""Small SO(3) helpers, vectorised over leading axes: hat, exp, the right Jacobian and its inverse, RKMK4.
 
 Conventions (paper 001 eqs 10, 14, 17): a perturbed orientation is ``R = R̄ · exp(η^)`` with η in
 the eye (body) frame; ``Ṙ = R · ω^`` with ω the body angular velocity (paper 001 eq. 3).
+
+The coefficients of Rodrigues' formula and of ``J_r⁻¹`` live here once each
+(:func:`rodrigues_coefficients`, :func:`right_jacobian_inverse_coefficient`), for arrays and, on
+the single-eye fast path of :class:`eye_plant_sim.dynamics.SingleEyeStepper`, for Python floats.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+
 import numpy as np
 
+#: Below this rotation angle (rad) Rodrigues' coefficients are taken from their series.
 _SMALL = 1e-6
+#: Below this rotation angle (rad) the coefficient of ``J_r⁻¹`` is taken from its series.
+_SMALL_JR = 1e-4
 
 
 def hat(v: np.ndarray) -> np.ndarray:
@@ -28,6 +38,43 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
+def rodrigues_coefficients(angle2):
+    """``a = sin θ / θ`` and ``b = (1 − cos θ) / θ²`` of Rodrigues' formula, from ``angle2 = θ²``.
+
+    ``angle2`` is an array (any shape), or a Python float for the single-eye fast path (``math`` on
+    a float costs a fraction of a numpy call on a scalar). Below θ = 1e-6 rad the series
+    ``a = 1 − θ²/6``, ``b = ½ − θ²/24``.
+    """
+    if type(angle2) is float:
+        if angle2 < _SMALL * _SMALL:
+            return 1.0 - angle2 / 6.0, 0.5 - angle2 / 24.0
+        angle = math.sqrt(angle2)
+        return math.sin(angle) / angle, (1.0 - math.cos(angle)) / angle2
+    angle = np.sqrt(angle2)
+    small = angle < _SMALL
+    safe = np.where(small, 1.0, angle)
+    return (np.where(small, 1.0 - angle2 / 6.0, np.sin(safe) / safe),
+            np.where(small, 0.5 - angle2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe)))
+
+
+def right_jacobian_inverse_coefficient(angle2):
+    """``c = 1/θ² − (1 + cos θ) / (2 θ sin θ)`` of ``J_r(φ)⁻¹ = I + ½ φ^ + c φ^²``, from ``angle2 = θ²``.
+
+    An array or a Python float, as :func:`rodrigues_coefficients`; below θ = 1e-4 rad the series
+    ``c = 1/12 + θ²/720`` (the closed form loses digits to cancellation there).
+    """
+    if type(angle2) is float:
+        if angle2 < _SMALL_JR * _SMALL_JR:
+            return 1.0 / 12.0 + angle2 / 720.0
+        angle = math.sqrt(angle2)
+        return 1.0 / angle2 - (1.0 + math.cos(angle)) / (2.0 * angle * math.sin(angle))
+    angle = np.sqrt(angle2)
+    small = angle < _SMALL_JR
+    safe = np.where(small, 1.0, angle)
+    return np.where(small, 1.0 / 12.0 + angle2 / 720.0,
+                    1.0 / (safe * safe) - (1.0 + np.cos(safe)) / (2.0 * safe * np.sin(safe)))
+
+
 def exp(phi: np.ndarray) -> np.ndarray:
     """Rodrigues' formula: the rotation matrix of rotation vector ``phi`` (..., 3) → (..., 3, 3).
 
@@ -35,11 +82,7 @@ def exp(phi: np.ndarray) -> np.ndarray:
     """
     phi = np.asarray(phi, dtype=float)
     angle2 = np.einsum("...i,...i->...", phi, phi)
-    angle = np.sqrt(angle2)
-    small = angle < _SMALL
-    safe = np.where(small, 1.0, angle)
-    a = np.where(small, 1.0 - angle2 / 6.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - angle2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
+    a, b = rodrigues_coefficients(angle2)
     out = b[..., None, None] * (phi[..., :, None] * phi[..., None, :])
     diagonal = 1.0 - b * angle2
     x, y, z = a * phi[..., 0], a * phi[..., 1], a * phi[..., 2]
@@ -60,12 +103,7 @@ def right_jacobian_inverse_apply(phi: np.ndarray, v: np.ndarray) -> np.ndarray:
 
     ``J_r^{-1}(φ) = I + ½ φ^ + (1/θ² − (1 + cos θ) / (2 θ sin θ)) φ^²`` with θ = |φ|.
     """
-    angle2 = np.einsum("...i,...i->...", phi, phi)
-    angle = np.sqrt(angle2)
-    small = angle < 1e-4
-    safe = np.where(small, 1.0, angle)
-    coefficient = np.where(small, 1.0 / 12.0 + angle2 / 720.0,
-                           1.0 / (safe * safe) - (1.0 + np.cos(safe)) / (2.0 * safe * np.sin(safe)))
+    coefficient = right_jacobian_inverse_coefficient(np.einsum("...i,...i->...", phi, phi))
     phi_cross_v = cross(phi, v)
     return v + 0.5 * phi_cross_v + coefficient[..., None] * cross(phi, phi_cross_v)
 
@@ -115,11 +153,56 @@ def orthonormality_error(rotation: np.ndarray) -> np.ndarray:
 def right_jacobian_inverse(phi: np.ndarray) -> np.ndarray:
     """The matrix ``J_r(φ)^{-1}`` (..., 3, 3); ``log(R exp(η^)) ≈ φ + J_r(φ)^{-1} η`` for ``R = exp(φ^)``."""
     phi = np.asarray(phi, dtype=float)
-    angle2 = np.einsum("...i,...i->...", phi, phi)
-    angle = np.sqrt(angle2)
-    small = angle < 1e-4
-    safe = np.where(small, 1.0, angle)
-    coefficient = np.where(small, 1.0 / 12.0 + angle2 / 720.0,
-                           1.0 / (safe * safe) - (1.0 + np.cos(safe)) / (2.0 * safe * np.sin(safe)))
+    coefficient = right_jacobian_inverse_coefficient(np.einsum("...i,...i->...", phi, phi))
     k = hat(phi)
     return np.eye(3) + 0.5 * k + coefficient[..., None, None] * (k @ k)
+
+
+def right_jacobian(phi: np.ndarray) -> np.ndarray:
+    """``J_r(φ)`` (3, 3) of one rotation vector: ``exp(φ + δ) ≈ exp(φ) exp((J_r δ)^)``.
+
+    ``J_r = I − (1 − cos θ)/θ² φ^ + (θ − sin θ)/θ³ φ^²``, the inverse of :func:`right_jacobian_inverse`.
+    """
+    phi = np.asarray(phi, dtype=float)
+    angle = float(np.linalg.norm(phi))
+    skew = hat(phi)
+    if angle < _SMALL_JR:
+        return np.eye(3) - 0.5 * skew + skew @ skew / 6.0
+    return (np.eye(3) - (1.0 - np.cos(angle)) / angle ** 2 * skew
+            + (angle - np.sin(angle)) / angle ** 3 * skew @ skew)
+
+
+#: ``rates(R, x) -> (ω, ẋ, extra)`` of :func:`rkmk4_step`.
+Rates = Callable[[np.ndarray, "np.ndarray | None"], tuple]
+
+
+def rkmk4_step(rotation: np.ndarray, state: np.ndarray | None, rates: Rates, dt_s: float):
+    """One Runge–Kutta–Munthe-Kaas step of order 4 on SO(3), with an optional vector state beside R.
+
+    ``rates(R, x)`` gives the body angular velocity ``ω`` (..., 3) at ``(R, x)``, the state's rate
+    ``ẋ`` (None when ``state`` is None, e.g. a kinematic ω(R)) and anything else the caller wants
+    from the first stage. The stages move on the group, ``R exp(θ^)`` with ``θ̇ = J_r(θ)⁻¹ ω``
+    (classical RK4 on θ, with the state stepped alongside), so R only ever changes by products with
+    exact Rodrigues rotations and stays orthonormal to round-off. Returns ``(R, x, extra)`` after
+    the step, ``extra`` that of the first stage. Used by the six-cable eye (:func:`eye_plant_sim.
+    dynamics.step`, state ω) and by Nori's kinematic eye (:mod:`eye_plant_sim.nori`, no state).
+    """
+    half = 0.5 * dt_s
+    omega1, rate1, extra = rates(rotation, state)
+    theta2 = half * omega1
+    omega2, rate2, _ = rates(rotation @ exp(theta2), _stepped(state, half, rate1))
+    k2 = right_jacobian_inverse_apply(theta2, omega2)
+    theta3 = half * k2
+    omega3, rate3, _ = rates(rotation @ exp(theta3), _stepped(state, half, rate2))
+    k3 = right_jacobian_inverse_apply(theta3, omega3)
+    theta4 = dt_s * k3
+    omega4, rate4, _ = rates(rotation @ exp(theta4), _stepped(state, dt_s, rate3))
+    k4 = right_jacobian_inverse_apply(theta4, omega4)
+    new_rotation = rotation @ exp((dt_s / 6.0) * (omega1 + 2.0 * k2 + 2.0 * k3 + k4))
+    if state is None:
+        return new_rotation, None, extra
+    return new_rotation, state + (dt_s / 6.0) * (rate1 + 2.0 * rate2 + 2.0 * rate3 + rate4), extra
+
+
+def _stepped(state: np.ndarray | None, dt_s: float, rate: np.ndarray | None) -> np.ndarray | None:
+    return None if state is None else state + dt_s * rate

@@ -189,3 +189,38 @@ def test_quaternion_of_a_matrix_is_scipys_canonical_one_in_every_branch():
         half_turn = Rotation.from_rotvec(np.pi * axis * 0.999)
         np.testing.assert_allclose(so3.quaternion_xyzw(half_turn.as_matrix()), half_turn.as_quat(canonical=True),
                                    atol=1e-14)
+
+
+def test_right_jacobian_inverts_its_inverse_and_linearises_exp():
+    rng = np.random.default_rng(0)
+    for phi in [np.zeros(3), 1e-6 * rng.normal(size=3), rng.normal(size=3) * 0.4, np.array([0.0, 0.0, 1.2])]:
+        inverse = so3.right_jacobian_inverse_apply(np.broadcast_to(phi, (3, 3)), np.eye(3)).T
+        np.testing.assert_allclose(so3.right_jacobian(phi) @ inverse, np.eye(3), atol=1e-9)
+        np.testing.assert_allclose(so3.right_jacobian_inverse(phi), inverse, atol=1e-15)
+        delta = 1e-6 * rng.normal(size=3)
+        exact = (so3.exp(phi).T @ so3.exp(phi + delta))
+        np.testing.assert_allclose(exact, so3.exp(so3.right_jacobian(phi) @ delta), atol=1e-11)
+
+
+@pytest.mark.parametrize("coefficients", [so3.rodrigues_coefficients, so3.right_jacobian_inverse_coefficient])
+def test_float_and_array_coefficients_agree_and_follow_their_series_across_the_switch(coefficients):
+    """The single-eye fast path (floats) and the arrays give the same coefficients, through the small-angle switch."""
+    angles = np.concatenate([[0.0], np.geomspace(1e-9, 3.0, 200)])
+    columns = lambda value: np.column_stack(value) if isinstance(value, tuple) else np.reshape(value, (-1, 1))
+    arrays = columns(coefficients(angles ** 2))
+    floats = np.vstack([columns(coefficients(float(a) ** 2)) for a in angles])
+    np.testing.assert_allclose(floats, arrays, rtol=1e-12, atol=0.0)
+    # Away from zero, the closed forms: sin θ/θ, (1 − cos θ)/θ², 1/θ² − (1 + cos θ)/(2θ sin θ).
+    large = angles > 0.1
+    theta = angles[large]
+    exact = ({"rodrigues_coefficients": np.stack([np.sin(theta) / theta, (1 - np.cos(theta)) / theta ** 2], -1),
+              "right_jacobian_inverse_coefficient": (1 / theta ** 2 - (1 + np.cos(theta)) / (2 * theta * np.sin(theta)))
+              [:, None]})[coefficients.__name__]
+    np.testing.assert_allclose(arrays[large], exact, rtol=1e-9)
+    # Through the switch to the series the closed form cancels (1 − cos θ loses digits), but each
+    # coefficient enters the formula times θ²: that contribution stays within round-off of the series'.
+    series = {"rodrigues_coefficients": lambda t2: np.stack([1 - t2 / 6, 0.5 - t2 / 24], -1),
+              "right_jacobian_inverse_coefficient": lambda t2: (1 / 12 + t2 / 720)[:, None]}[coefficients.__name__]
+    small = angles < 1e-3
+    theta2 = angles[small, None] ** 2
+    np.testing.assert_allclose(arrays[small] * theta2, series(angles[small] ** 2) * theta2, rtol=0.0, atol=1e-15)
