@@ -48,7 +48,7 @@ def test_camera_frames_come_back_as_the_plants_orientation(ros_run, ros_probe):
     motor_states = ros_probe.publisher(JointState, "eye/motor_states")
 
     def hold_target():
-        message = JointState(name=list(MUSCLES), position=[float(p) for p in target.motor_positions_rad])
+        message = JointState(name=list(MUSCLES), position=[float(p) for p in target.spindle_rad])
         message.header.stamp = ros_probe.node.get_clock().now().to_msg()
         motor_states.publish(message)
 

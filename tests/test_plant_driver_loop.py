@@ -41,7 +41,7 @@ def test_driver_fake_bus_and_plant_follow_an_inverse_statics_command(ros_run):
         deadline = time.monotonic() + 90.0
         reached = False
         while time.monotonic() < deadline and not reached:
-            commands.publish(JointState(name=list(MUSCLES), position=target.motor_positions_rad.tolist()))
+            commands.publish(JointState(name=list(MUSCLES), position=target.spindle_rad.tolist()))
             end = time.monotonic() + 0.2
             while time.monotonic() < end:
                 executor.spin_once(timeout_sec=0.02)
@@ -52,7 +52,7 @@ def test_driver_fake_bus_and_plant_follow_an_inverse_statics_command(ros_run):
         by_name = dict(zip(states[-1].name, states[-1].position))
         motors = np.array([by_name[m] for m in MUSCLES])
         # The fake servos hold the command to within their P-loop droop under the cables' load.
-        assert np.abs(motors - target.motor_positions_rad).max() < 0.01
+        assert np.abs(motors - target.spindle_rad).max() < 0.01
     finally:
         node.destroy_node()
         context.try_shutdown()

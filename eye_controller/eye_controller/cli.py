@@ -75,7 +75,7 @@ def execute(planner: SaccadePlanner, plant: NonlinearPlant, plan: SaccadePlan, s
     Returns the :class:`SaccadeRun` for the statistics and the raw :class:`ExecutedRun`.
     """
     run = plant.run(plan.start, start_command, plan.command_at, plan.duration_s + SETTLE_S)
-    spindle_speed = np.abs(np.diff(run.motor_rad, axis=0)) / np.diff(run.times_s)[:, None]
+    spindle_speed = np.abs(np.diff(run.spindle_rad, axis=0)) / np.diff(run.times_s)[:, None]
     saccade_run = SaccadeRun(run.times_s, run.orientations, run.tensions_n, plan.target, plan.plan_time_s,
                              plan.duration_s, float(np.min(planner.limits.tension_min_n)),
                              float(np.max(spindle_speed)), speed_limited_fraction(planner, plan))
@@ -120,7 +120,7 @@ def single(args) -> dict:
         with open(args.trace, "w") as trace:
             json.dump({"times_s": raw.times_s.tolist(), "quaternions_xyzw": raw.orientations.as_quat().tolist(),
                        "tensions_n": raw.tensions_n.tolist(), "commands_rad": raw.commands_rad.tolist(),
-                       "spindle_rad": raw.motor_rad.tolist(), "muscles": list(MUSCLES),
+                       "spindle_rad": raw.spindle_rad.tolist(), "muscles": list(MUSCLES),
                        "knot_times_s": plan.knot_times_s.tolist(), "knot_commands_rad": plan.knot_commands_rad.tolist()},
                       trace)
     return result

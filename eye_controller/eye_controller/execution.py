@@ -42,7 +42,7 @@ class ExecutedRun:
     angular_velocity_rad_s: np.ndarray  # (K, 3) body frame
     tensions_n: np.ndarray       # (K, 6)
     commands_rad: np.ndarray     # (K, 6) goal positions sent
-    motor_rad: np.ndarray        # (K, 6) spindle angles reached
+    spindle_rad: np.ndarray        # (K, 6) spindle angles reached
 
 
 class NonlinearPlant:

@@ -44,7 +44,7 @@ from scipy.spatial.transform import Rotation
 
 from eye_controller.optimal_control import (AffineModelSequence, CommandLimits, CostWeights, HorizonProblem,
                                             HorizonSolution, first_order_hold, search_duration, solve_horizon)
-from eye_controller.plant_models import Equilibrium, OperatingPoint, PlantModels
+from eye_controller.plant_models import HeldEquilibrium, OperatingPoint, PlantModels
 from eye_controller.qp import DEFAULT_SOLVER, SOLVERS
 from eye_controller.targets import TargetError, TorsionRule
 from eye_plant_sim import so3
@@ -328,7 +328,8 @@ class SaccadePlanner:
                                     self.config.tension_margin_n)
 
     # -- public API -------------------------------------------------------------------------------
-    def plan_gaze(self, direction_head, start: Rotation, start_equilibrium: Equilibrium | None = None) -> SaccadePlan:
+    def plan_gaze(self, direction_head, start: Rotation,
+                  start_equilibrium: HeldEquilibrium | None = None) -> SaccadePlan:
         """Plan to a gaze direction with the configured torsion rule (``free``: the planner picks the torsion)."""
         clock = time.perf_counter()
         rule = self.config.torsion
@@ -340,7 +341,7 @@ class SaccadePlanner:
             return refusal("invalid_target", str(error), time.perf_counter() - clock)
         return self.plan(target, start, start_equilibrium, _clock=clock)
 
-    def plan(self, target: Rotation, start: Rotation, start_equilibrium: Equilibrium | None = None,
+    def plan(self, target: Rotation, start: Rotation, start_equilibrium: HeldEquilibrium | None = None,
              _clock: float | None = None) -> SaccadePlan:
         """Plan from ``start`` (at rest, holding ``start_equilibrium`` if given) to the orientation ``target``."""
         clock = time.perf_counter() if _clock is None else _clock
@@ -356,7 +357,7 @@ class SaccadePlanner:
         return self._plan_between(start, start_equilibrium, target, target_equilibrium, clock)
 
     # -- internals ----------------------------------------------------------------------------------
-    def _path_model(self, start: Rotation, start_eq: Equilibrium, target: Rotation, target_eq: Equilibrium):
+    def _path_model(self, start: Rotation, start_eq: HeldEquilibrium, target: Rotation, target_eq: HeldEquilibrium):
         goal_eta = (start.inv() * target).as_rotvec()
         count = int(np.clip(math.ceil(np.linalg.norm(goal_eta) / self.config.model_spacing_rad) + 1, 2,
                             self.config.max_model_points))
@@ -377,7 +378,8 @@ class SaccadePlanner:
                                      self.config.knot_period_s))
         return PathModel(points, goal_eta)
 
-    def _problem(self, start_eq: Equilibrium, target_eq: Equilibrium, goal_eta: np.ndarray, n: int) -> HorizonProblem:
+    def _problem(self, start_eq: HeldEquilibrium, target_eq: HeldEquilibrium, goal_eta: np.ndarray,
+                 n: int) -> HorizonProblem:
         initial_state = np.concatenate([np.zeros(6), start_eq.extra_state])
         orientation_map = np.zeros((3, n))
         orientation_map[:, :3] = np.eye(3)

@@ -30,13 +30,17 @@ from eye_description.description import EyeDescription
 from eye_plant_sim.dynamics import EyeModel
 from eye_plant_sim.linearize import linearize
 from eye_plant_sim.motor import position_gain_pwm_per_rad
-from eye_plant_sim.statics import Equilibrium as StaticEquilibrium
+from eye_plant_sim.equilibrium import StaticEquilibrium
 from eye_plant_sim.statics import solve_equilibrium
 
 
 @dataclass(frozen=True)
-class Equilibrium:
-    """An exact equilibrium (or why there is none), with the servo goal positions that hold it."""
+class HeldEquilibrium:
+    """An exact equilibrium (or why there is none), with the servo goal positions that hold it.
+
+    ``spindle_rad`` are the statics' spindle angles; ``command`` the goal positions that keep the
+    loaded spindles there (module doc).
+    """
 
     feasible: bool
     reason: str
@@ -114,7 +118,7 @@ class PlantModels:
         """Goal positions that hold the spindles at ``spindle_rad`` against ``tensions_n``."""
         return spindle_rad + self.model.spindle_radius_m * tensions_n / self.servo_gain_n_m_per_rad
 
-    def equilibrium(self, rotation: Rotation, check_stability: bool = True) -> Equilibrium:
+    def equilibrium(self, rotation: Rotation, check_stability: bool = True) -> HeldEquilibrium:
         """The no-slack equilibrium at ``rotation`` and the goal positions that hold it.
 
         ``check_stability=False`` skips the stiffness tests of
@@ -124,15 +128,15 @@ class PlantModels:
         static = solve_equilibrium(self._statics_model, rotation, check_stability=check_stability)
         if not static.feasible:
             nan = np.full(self.n_motors, np.nan)
-            return Equilibrium(False, static.reason, rotation, nan, nan, nan, static)
-        command = self.holding_command(static.motor_positions_rad, static.tensions_n)
+            return HeldEquilibrium(False, static.reason, rotation, nan, nan, nan, static)
+        command = self.holding_command(static.spindle_rad, static.tensions_n)
         if np.any(command < self.motor_limits.position_min_rad) or np.any(command > self.motor_limits.position_max_rad):
             nan = np.full(self.n_motors, np.nan)
-            return Equilibrium(False, "motor limits: the goal position that holds a loaded spindle here is beyond "
-                               "the position limits", rotation, nan, nan, nan, static)
-        return Equilibrium(True, "", rotation, static.motor_positions_rad, command, static.tensions_n, static)
+            return HeldEquilibrium(False, "motor limits: the goal position that holds a loaded spindle here is "
+                                   "beyond the position limits", rotation, nan, nan, nan, static)
+        return HeldEquilibrium(True, "", rotation, static.spindle_rad, command, static.tensions_n, static)
 
-    def operating_point(self, equilibrium: Equilibrium) -> OperatingPoint:
+    def operating_point(self, equilibrium: HeldEquilibrium) -> OperatingPoint:
         linear = linearize(self.model, equilibrium.static, motor_dynamics=True, motor=self.description.motor)
         return OperatingPoint(linear.A, linear.B, linear.tension_state, linear.tension_input, equilibrium.command,
                               equilibrium.tensions_n, equilibrium.extra_state)

@@ -64,7 +64,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from eye_controller.optimal_control import CostWeights
 from eye_controller.planner import PlannerConfig, SaccadePlan, SaccadePlanner
-from eye_controller.plant_models import Equilibrium, PlantModels
+from eye_controller.plant_models import HeldEquilibrium, PlantModels
 from eye_controller.qp import SOLVERS
 from eye_controller.targets import (TargetError, TorsionRule, check_quaternion, checked_direction,
                                    checked_quaternion, direction_from_angles)
@@ -142,7 +142,7 @@ class SaccadePlannerNode(Node):
         self._orientations: collections.deque = collections.deque(maxlen=STATE_HISTORY)
         self._motor_history: collections.deque = collections.deque(maxlen=STATE_HISTORY)
         self._pending: collections.deque = collections.deque()
-        self._last_target: Equilibrium | None = None
+        self._last_target: HeldEquilibrium | None = None
         self.counts = {"accepted": 0, "refused": 0, "bad_input": 0}
 
         self._trajectory_pub = self.create_publisher(JointTrajectory, "eye/motor_trajectory", 10)

@@ -79,7 +79,7 @@ def test_with_pulleys_a_saccade_past_the_bare_eyes_adduction_limit_settles_on_ta
 
 def run_uses_the_routing(run, plant):
     """The executed run's tensions are those of the routed model at its orientations and spindle angles."""
-    tensions = plant.model.tensions(run.orientations.as_matrix()[-1], run.motor_rad[-1])
+    tensions = plant.model.tensions(run.orientations.as_matrix()[-1], run.spindle_rad[-1])
     return np.allclose(tensions, run.tensions_n[-1], rtol=1e-9)
 
 

@@ -4,7 +4,7 @@ Subcommands (angles in degrees on the command line and in ``..._deg`` keys; ``--
 exactly one JSON object on stdout):
 
 - ``equilibrium --gaze H V [--torsion T]``: inverse statics at the Listing's-law orientation for the
-  Fick gaze (H, V) plus torsion T; keys ``feasible``, ``reason``, ``motor_positions_rad``,
+  Fick gaze (H, V) plus torsion T; keys ``feasible``, ``reason``, ``spindle_rad``,
   ``tensions_n``, ``min_tension_n``, ``stiffness_eigenvalues_n_m_per_rad``.
 - ``step --axis horizontal|vertical --motor-step-deg A``: paper 003 Fig. 7 (agonist +A, antagonist
   −A, XM430s in the loop); keys ``rise_time_ms`` (10–90 %), ``overshoot_pct``, ``final_deg``.
@@ -134,12 +134,12 @@ def cmd_bench(args) -> dict:
     description = load_description(with_camera=False)
     model = EyeModel.from_description(description, path="wrapped")
     rest = solve_equilibrium(model, np.eye(3))
-    goal = solve_equilibrium(model, orientation_from_angles(math.radians(20), math.radians(10))).motor_positions_rad
+    goal = solve_equilibrium(model, orientation_from_angles(math.radians(20), math.radians(10))).spindle_rad
     stepper = SingleEyeStepper(model)
     dt = 1e-3
     rng = np.random.default_rng(0)
     batch = args.batch_size
-    motors = rest.motor_positions_rad + 0.05 * rng.normal(size=(batch, 6))
+    motors = rest.spindle_rad + 0.05 * rng.normal(size=(batch, 6))
     factors, throughputs = [], []
     for _ in range(args.repeats):
         rotation, omega = rest.rotation.copy(), np.zeros(3)
@@ -147,7 +147,7 @@ def cmd_bench(args) -> dict:
         # As plant_sim runs it: 5 physics steps per 200 Hz tick with the latest motor command held;
         # the command alternates between two gazes every 200 ms, so the eye keeps moving.
         for index in range(0, args.steps, 5):
-            command = goal if index % 400 < 200 else rest.motor_positions_rad
+            command = goal if index % 400 < 200 else rest.spindle_rad
             rotation, omega = stepper.advance(rotation, omega, command, dt, 5)
         factors.append(args.steps * dt / (time.perf_counter() - start))
         rotations = np.broadcast_to(rest.rotation, (batch, 3, 3)).copy()

@@ -189,19 +189,19 @@ class EyeModel:
             length[..., self._active], gradient[..., self._active, :] = self._active_paths(rotation)
         return length, gradient
 
-    def cable_state(self, rotation: np.ndarray, motor_rad: np.ndarray):
+    def cable_state(self, rotation: np.ndarray, spindle_rad: np.ndarray):
         """Lengths l (..., 6), stretches, tensions t (N) and length gradients g = ∂l/∂η (..., 6, 3)."""
         length, gradient = self.path_lengths(rotation)
-        stretch = length + self.spindle_radius_m * motor_rad - self.rest_length_m
+        stretch = length + self.spindle_radius_m * spindle_rad - self.rest_length_m
         tension = self.stiffness_n_per_m * np.maximum(stretch, 0.0)
         return length, stretch, tension, gradient
 
-    def tensions(self, rotation: np.ndarray, motor_rad: np.ndarray) -> np.ndarray:
-        return self.cable_state(rotation, np.asarray(motor_rad, dtype=float))[2]
+    def tensions(self, rotation: np.ndarray, spindle_rad: np.ndarray) -> np.ndarray:
+        return self.cable_state(rotation, np.asarray(spindle_rad, dtype=float))[2]
 
-    def cable_torque(self, rotation: np.ndarray, motor_rad: np.ndarray):
+    def cable_torque(self, rotation: np.ndarray, spindle_rad: np.ndarray):
         """Net cable torque (..., 3) in the eye frame, and the tensions (..., 6)."""
-        _, _, tension, gradient = self.cable_state(rotation, motor_rad)
+        _, _, tension, gradient = self.cable_state(rotation, spindle_rad)
         return -np.einsum("...m,...mi->...i", tension, gradient), tension
 
     def passive_torque(self, rotation: np.ndarray, omega: np.ndarray) -> np.ndarray:
@@ -210,9 +210,9 @@ class EyeModel:
             torque = torque - self.orbital_stiffness_n_m_per_rad * so3.log(rotation)
         return torque
 
-    def angular_acceleration(self, rotation, omega, motor_rad):
+    def angular_acceleration(self, rotation, omega, spindle_rad):
         """``ω̇`` (..., 3) and the tensions (..., 6) (paper 003 eq. 1)."""
-        cable, tension = self.cable_torque(rotation, motor_rad)
+        cable, tension = self.cable_torque(rotation, spindle_rad)
         torque = cable + self.passive_torque(rotation, omega)
         gyroscopic = so3.cross(omega, omega @ self.inertia.T)
         return (torque - gyroscopic) @ self.inertia_inverse.T, tension
@@ -220,9 +220,9 @@ class EyeModel:
     def kinetic_energy(self, omega: np.ndarray) -> np.ndarray:
         return 0.5 * np.einsum("...i,ij,...j->...", omega, self.inertia, omega)
 
-    def potential_energy(self, rotation: np.ndarray, motor_rad: np.ndarray) -> np.ndarray:
+    def potential_energy(self, rotation: np.ndarray, spindle_rad: np.ndarray) -> np.ndarray:
         """Elastic energy of the taut cables plus the passive orbital stiffness (J)."""
-        _, stretch, _, _ = self.cable_state(rotation, motor_rad)
+        _, stretch, _, _ = self.cable_state(rotation, spindle_rad)
         energy = 0.5 * self.stiffness_n_per_m * np.sum(np.maximum(stretch, 0.0) ** 2, axis=-1)
         if self.orbital_stiffness_n_m_per_rad:
             phi = so3.log(rotation)
@@ -230,14 +230,14 @@ class EyeModel:
         return energy
 
 
-def step(model: EyeModel, rotation: np.ndarray, omega: np.ndarray, motor_rad: np.ndarray, dt_s: float):
+def step(model: EyeModel, rotation: np.ndarray, omega: np.ndarray, spindle_rad: np.ndarray, dt_s: float):
     """One RKMK4 step (:func:`eye_plant_sim.so3.rkmk4_step`, state ω) of length ``dt_s`` with the
     motor angles held (zero-order hold).
 
     Returns the new ``(rotation, omega, tensions)``; tensions are at the start of the step.
     """
     def rates(stage_rotation, stage_omega):
-        acceleration, tension = model.angular_acceleration(stage_rotation, stage_omega, motor_rad)
+        acceleration, tension = model.angular_acceleration(stage_rotation, stage_omega, spindle_rad)
         return stage_omega, acceleration, tension
 
     return so3.rkmk4_step(rotation, omega, rates, dt_s)
@@ -317,44 +317,44 @@ class SingleEyeStepper:
         (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = self._inertia_inverse
         return (j00 * tx + j01 * ty + j02 * tz, j10 * tx + j11 * ty + j12 * tz, j20 * tx + j21 * ty + j22 * tz), stretch
 
-    def step(self, rotation: np.ndarray, omega, motor_rad, dt_s: float):
+    def step(self, rotation: np.ndarray, omega, spindle_rad, dt_s: float):
         """One RKMK4 step; returns ``(rotation, omega, tensions at the start)`` like :func:`step`."""
         if self._batch_scheme:
             return step(self.model, np.asarray(rotation, dtype=float), np.asarray(omega, dtype=float),
-                        np.asarray(motor_rad, dtype=float), dt_s)
-        offset = self._offset(motor_rad)
+                        np.asarray(spindle_rad, dtype=float), dt_s)
+        offset = self._offset(spindle_rad)
         rotation, (wx, wy, wz), stretch = self._step_floats(rotation, *np.asarray(omega, dtype=float).tolist(),
                                                             offset, dt_s)
         return rotation, np.array([wx, wy, wz]), self.model.stiffness_n_per_m * stretch
 
-    def advance(self, rotation: np.ndarray, omega, motor_rad, dt_s: float, n_steps: int):
+    def advance(self, rotation: np.ndarray, omega, spindle_rad, dt_s: float, n_steps: int):
         """``n_steps`` steps; returns ``(rotation, omega)`` (same result as calling :meth:`step` n
         times, with less per-step overhead).
 
-        ``motor_rad`` is (6,), held through every step, or (n_steps, 6), one set per step.
+        ``spindle_rad`` is (6,), held through every step, or (n_steps, 6), one set per step.
         """
-        offsets = self._offset(motor_rad)
+        offsets = self._offset(spindle_rad)
         if self._batch_scheme:
-            motors = np.broadcast_to(np.asarray(motor_rad, dtype=float), (n_steps, self.model.n_cables))
+            motors = np.broadcast_to(np.asarray(spindle_rad, dtype=float), (n_steps, self.model.n_cables))
             rotation, omega = np.asarray(rotation, dtype=float), np.asarray(omega, dtype=float)
             if offsets.ndim == 2 and offsets.shape[0] != n_steps:
-                raise ValueError(f"motor_rad has {offsets.shape[0]} rows for {n_steps} steps")
+                raise ValueError(f"spindle_rad has {offsets.shape[0]} rows for {n_steps} steps")
             for motor in motors:
                 rotation, omega, _ = step(self.model, rotation, omega, motor, dt_s)
             return rotation, omega
         if offsets.ndim == 1:
             offsets = np.broadcast_to(offsets, (n_steps, offsets.size))
         elif offsets.shape[0] != n_steps:
-            raise ValueError(f"motor_rad has {offsets.shape[0]} rows for {n_steps} steps")
+            raise ValueError(f"spindle_rad has {offsets.shape[0]} rows for {n_steps} steps")
         w = np.asarray(omega, dtype=float).tolist()
         for offset in offsets:
             rotation, w, _ = self._step_floats(rotation, *w, offset, dt_s)
         return rotation, np.array(w)
 
-    def _offset(self, motor_rad) -> np.ndarray:
+    def _offset(self, spindle_rad) -> np.ndarray:
         # The wrapped-path constant is folded into the offset (the general branch takes it back out).
         model = self.model
-        return model.spindle_radius_m * np.asarray(motor_rad, dtype=float) - model.rest_length_m + model._wrap_offset
+        return model.spindle_radius_m * np.asarray(spindle_rad, dtype=float) - model.rest_length_m + model._wrap_offset
 
     def _step_floats(self, rotation: np.ndarray, wx: float, wy: float, wz: float, offset: np.ndarray, dt_s: float):
         features = (rotation @ _EXP_BASIS).reshape(13, 9) @ self._linear_t       # (13, 24)
@@ -401,16 +401,16 @@ class Trajectory:
     rotation: np.ndarray
     omega: np.ndarray
     tension_n: np.ndarray
-    motor_rad: np.ndarray
+    spindle_rad: np.ndarray
 
 
-def _motor_schedule(motor_rad, time_s: float) -> np.ndarray:
-    return np.asarray(motor_rad(time_s) if callable(motor_rad) else motor_rad, dtype=float)
+def _spindle_schedule(spindle_rad, time_s: float) -> np.ndarray:
+    return np.asarray(spindle_rad(time_s) if callable(spindle_rad) else spindle_rad, dtype=float)
 
 
-def simulate(model: EyeModel, rotation0, omega0, motor_rad, duration_s: float, dt_s: float = 1e-3,
+def simulate(model: EyeModel, rotation0, omega0, spindle_rad, duration_s: float, dt_s: float = 1e-3,
              record_every: int = 1) -> Trajectory:
-    """Fixed-step (RKMK4) run; ``motor_rad`` is an array (held) or a function of time (sampled per step).
+    """Fixed-step (RKMK4) run; ``spindle_rad`` is an array (held) or a function of time (sampled per step).
 
     Works for one eye (``rotation0`` (3, 3)) or a batch (``(B, 3, 3)``); records every
     ``record_every``-th step and the last one.
@@ -419,7 +419,7 @@ def simulate(model: EyeModel, rotation0, omega0, motor_rad, duration_s: float, d
     n_steps = int(round(duration_s / dt_s))
     records = []
     for index in range(n_steps + 1):
-        u = _motor_schedule(motor_rad, index * dt_s)
+        u = _spindle_schedule(spindle_rad, index * dt_s)
         if index % record_every == 0 or index == n_steps:
             records.append((index * dt_s, rotation, omega, model.tensions(rotation, u), u))
         if index < n_steps:
@@ -428,11 +428,11 @@ def simulate(model: EyeModel, rotation0, omega0, motor_rad, duration_s: float, d
     return Trajectory(times, rotations, omegas, tensions, motors)
 
 
-def quaternion_state_derivative(model: EyeModel, y: np.ndarray, motor_rad: np.ndarray) -> np.ndarray:
+def quaternion_state_derivative(model: EyeModel, y: np.ndarray, spindle_rad: np.ndarray) -> np.ndarray:
     """d/dt of ``y = [q (x, y, z, w), ω]`` for the reference integrator: ``q̇ = ½ q ⊗ (ω, 0)``, eq. 1 for ω̇."""
     q = y[:4] / np.linalg.norm(y[:4])
     omega = y[4:]
-    acceleration, _ = model.angular_acceleration(Rotation.from_quat(q).as_matrix(), omega, motor_rad)
+    acceleration, _ = model.angular_acceleration(Rotation.from_quat(q).as_matrix(), omega, spindle_rad)
     x, yq, z, w = q
     wx, wy, wz = omega
     q_dot = 0.5 * np.array([w * wx + yq * wz - z * wy, w * wy + z * wx - x * wz,
@@ -440,18 +440,18 @@ def quaternion_state_derivative(model: EyeModel, y: np.ndarray, motor_rad: np.nd
     return np.concatenate([q_dot, acceleration])
 
 
-def simulate_reference(model: EyeModel, rotation0, omega0, motor_rad, duration_s: float,
+def simulate_reference(model: EyeModel, rotation0, omega0, spindle_rad, duration_s: float,
                        sample_times_s=None, rtol: float = 1e-11, atol: float = 1e-13,
                        max_step_s: float = np.inf) -> Trajectory:
     """High-accuracy reference for one eye: DOP853 on (quaternion, ω), quaternion renormalised on output.
 
-    ``motor_rad`` as for :func:`simulate`; a function of time is evaluated inside the integrator, so
+    ``spindle_rad`` as for :func:`simulate`; a function of time is evaluated inside the integrator, so
     give ``max_step_s`` no larger than its steps' spacing (or integrate piecewise) when it jumps.
     """
     quaternion0 = Rotation.from_matrix(np.asarray(rotation0, dtype=float)).as_quat()
 
     def rhs(t, y):
-        return quaternion_state_derivative(model, y, _motor_schedule(motor_rad, t))
+        return quaternion_state_derivative(model, y, _spindle_schedule(spindle_rad, t))
 
     if sample_times_s is None:
         sample_times_s = np.linspace(0.0, duration_s, 101)
@@ -462,7 +462,7 @@ def simulate_reference(model: EyeModel, rotation0, omega0, motor_rad, duration_s
     quaternions = solution.y[:4].T / np.linalg.norm(solution.y[:4].T, axis=1, keepdims=True)
     rotations = Rotation.from_quat(quaternions).as_matrix()
     omegas = solution.y[4:].T
-    motors = np.array([_motor_schedule(motor_rad, t) for t in solution.t])
+    motors = np.array([_spindle_schedule(spindle_rad, t) for t in solution.t])
     tensions = np.array([model.tensions(r, u) for r, u in zip(rotations, motors)])
     return Trajectory(solution.t, rotations, omegas, tensions, motors)
 

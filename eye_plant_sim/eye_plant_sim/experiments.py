@@ -80,10 +80,10 @@ def step_response(model: EyeModel, motor: MotorSpec, axis: str, motor_step_deg: 
     if not start.feasible:
         raise RuntimeError(f"primary position is not an equilibrium: {start.reason}")
     agonist, antagonist = (MUSCLES.index(name) for name in STEP_PAIRS[axis])
-    goal = start.motor_positions_rad.copy()
+    goal = start.spindle_rad.copy()
     goal[agonist] += math.radians(motor_step_deg)
     goal[antagonist] -= math.radians(motor_step_deg)
-    plant = CoupledPlant(model, motor, start.rotation, start.motor_positions_rad)
+    plant = CoupledPlant(model, motor, start.rotation, start.spindle_rad)
     component = 0 if axis == "horizontal" else 1
     n_steps = int(round(duration_s / dt_s))
     angles, lowest = np.empty(n_steps + 1), np.inf

@@ -8,12 +8,10 @@ input ``δu`` (the six spindle angles). At an equilibrium ω̄ = 0, so eq. 18 gi
 (the gyroscopic term ``ω × Iω`` is quadratic in δω and drops out). The derivatives are exact:
 
 - a taut cable's tension ``t = k (l + r_s u − l0)`` has ``∂t/∂η = k g`` and ``∂t/∂u = k r_s``;
-- its torque ``−t g(η)`` has ``∂/∂η = −(k g gᵀ + t (H + ½ [g]×))``, where ``H`` is the exact
-  Hessian of the path length (:func:`eye_plant_sim.cables.length_hessians`) and ``½ [g]×`` comes
-  from g being expressed in the perturbed body frame (``J_r(η)⁻ᵀ ≈ I − ½ η^``);
-- the passive stiffness ``−K log R`` has ``∂/∂η = −K J_r(φ̄)⁻¹``.
-
-At an equilibrium the skew parts cancel and ``K = −∂τ/∂η`` is the (symmetric) stiffness.
+- the torque's ``∂τ/∂η`` is minus the stiffness ``K = Σ k g gᵀ + Σ t (H + ½ [g]×) + K_orb J_r⁻¹``
+  of :mod:`eye_plant_sim.equilibrium` (``H`` the exact path-length Hessians; ``½ [g]×`` from g
+  being expressed in the perturbed body frame, ``J_r(η)⁻ᵀ ≈ I − ½ η^``). At an equilibrium the
+  skew parts cancel and K is symmetric.
 
 The **tension sensitivities** ``δt = T_ξ ξ + T_u δu`` give the controller its no-slack constraints
 (``t̄ + δt ≥ t_min``). With ``motor_dynamics=True`` the XM430 position servos become states too
@@ -32,24 +30,21 @@ from eye_description.description import MotorSpec
 
 from . import so3
 from .dynamics import EyeModel
+from .equilibrium import StaticEquilibrium, stiffness
 from .motor import position_gain_pwm_per_rad
-from .statics import Equilibrium
 
 
 def torque_jacobians(model: EyeModel, rotation: np.ndarray, tensions: np.ndarray):
     """Exact ``∂τ/∂η`` (3, 3), ``∂τ/∂u`` (3, 6) and the tension Jacobians ``(∂t/∂η (6, 3), ∂t/∂u (6, 6))``.
 
-    Cables with positive tension are taut; slack cables contribute nothing.
+    ``∂τ/∂η`` is minus the stiffness of :func:`eye_plant_sim.equilibrium.stiffness` (skew parts
+    kept). Cables with positive tension are taut; slack cables contribute nothing.
     """
     rotation = np.asarray(rotation, dtype=float)
     tensions = np.asarray(tensions, dtype=float)
     _, gradient = model.path_lengths(rotation)
-    hessian = model.length_hessians(rotation)
+    d_tau_d_eta = -stiffness(model, rotation, tensions, symmetric=False, gradient=gradient)
     k = model.stiffness_n_per_m * (tensions > 0.0)
-    d_tau_d_eta = -(np.einsum("m,mi,mj->ij", k, gradient, gradient)
-                    + np.einsum("m,mij->ij", tensions, hessian + 0.5 * so3.hat(gradient)))
-    if model.orbital_stiffness_n_m_per_rad:
-        d_tau_d_eta = d_tau_d_eta - model.orbital_stiffness_n_m_per_rad * so3.right_jacobian_inverse(so3.log(rotation))
     d_tau_d_u = -(k * model.spindle_radius_m)[None, :] * gradient.T
     d_t_d_eta = k[:, None] * gradient
     d_t_d_u = np.diag(k * model.spindle_radius_m)
@@ -61,7 +56,7 @@ class LinearModel:
     """``ξ̇ = A ξ + B δu`` (continuous) or ``ξ[k+1] = A ξ[k] + B δu[k]`` (``dt_s`` set), with tensions.
 
     ``tension_state`` (6, nx) and ``tension_input`` (6, nu): ``δt = tension_state ξ + tension_input δu``.
-    ``tensions_n`` and ``motor_positions_rad`` are the equilibrium's.
+    ``tensions_n`` and ``spindle_rad`` are the equilibrium's.
     """
 
     A: np.ndarray
@@ -72,7 +67,7 @@ class LinearModel:
     input_names: tuple[str, ...]
     rotation: np.ndarray
     tensions_n: np.ndarray
-    motor_positions_rad: np.ndarray
+    spindle_rad: np.ndarray
     dt_s: float | None = None
 
     def discretize(self, dt_s: float) -> "LinearModel":
@@ -87,13 +82,13 @@ class LinearModel:
         transition = expm(block * dt_s)
         return LinearModel(transition[:nx, :nx], transition[:nx, nx:], self.tension_state, self.tension_input,
                            self.state_names, self.input_names, self.rotation, self.tensions_n,
-                           self.motor_positions_rad, dt_s)
+                           self.spindle_rad, dt_s)
 
     def eigenvalues(self) -> np.ndarray:
         return np.linalg.eigvals(self.A)
 
 
-def linearize(model: EyeModel, equilibrium: Equilibrium, motor_dynamics: bool = False,
+def linearize(model: EyeModel, equilibrium: StaticEquilibrium, motor_dynamics: bool = False,
               motor: MotorSpec | None = None) -> LinearModel:
     """The linear model about ``equilibrium`` (from :func:`eye_plant_sim.statics.solve_equilibrium`)."""
     if not equilibrium.feasible and equilibrium.reason and not equilibrium.reason.startswith("unstable"):
@@ -113,7 +108,7 @@ def linearize(model: EyeModel, equilibrium: Equilibrium, motor_dynamics: bool = 
     tension_state = np.hstack([d_t_d_eta, np.zeros((n, 3))])
     if not motor_dynamics:
         return LinearModel(eye_a, eye_b, tension_state, d_t_d_u, eye_states, motor_names, rotation,
-                           tensions, equilibrium.motor_positions_rad)
+                           tensions, equilibrium.spindle_rad)
     if motor is None:
         raise ValueError("motor_dynamics=True needs the MotorSpec")
     kt, resistance, voltage = motor.torque_constant_n_m_per_a, motor.winding_resistance_ohm, motor.supply_voltage_v
@@ -134,10 +129,10 @@ def linearize(model: EyeModel, equilibrium: Equilibrium, motor_dynamics: bool = 
     states = eye_states + motor_names + tuple(f"udot_{m}" for m in model.muscles)
     tension_state_full = np.hstack([tension_state, d_t_d_u, np.zeros((n, n))])
     return LinearModel(a, b, tension_state_full, np.zeros((n, n)), states,
-                       tuple(f"u_goal_{m}" for m in model.muscles), rotation, tensions, equilibrium.motor_positions_rad)
+                       tuple(f"u_goal_{m}" for m in model.muscles), rotation, tensions, equilibrium.spindle_rad)
 
 
-def local_dynamics(model: EyeModel, equilibrium: Equilibrium, xi: np.ndarray, delta_u: np.ndarray) -> np.ndarray:
+def local_dynamics(model: EyeModel, equilibrium: StaticEquilibrium, xi: np.ndarray, delta_u: np.ndarray) -> np.ndarray:
     """The nonlinear model in the local coordinates: ``ξ̇ = [J_r(η)⁻¹ δω, ω̇]`` at ``R̄ exp(η^)``.
 
     This is what :func:`linearize` differentiates; tests compare it by finite differences.
@@ -145,5 +140,5 @@ def local_dynamics(model: EyeModel, equilibrium: Equilibrium, xi: np.ndarray, de
     xi = np.asarray(xi, dtype=float)
     rotation = equilibrium.rotation @ so3.exp(xi[:3])
     omega = xi[3:6]
-    acceleration, _ = model.angular_acceleration(rotation, omega, equilibrium.motor_positions_rad + delta_u)
+    acceleration, _ = model.angular_acceleration(rotation, omega, equilibrium.spindle_rad + delta_u)
     return np.concatenate([so3.right_jacobian_inverse_apply(xi[:3], omega), acceleration])

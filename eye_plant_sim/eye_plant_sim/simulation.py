@@ -83,9 +83,9 @@ class PlantSimulation:
         #: Simulated time skipped because the host fell more than 0.25 s behind (the eye is frozen then).
         self.skipped_s = 0.0
         self._last_sample_time_s = -math.inf
-        self.motor_velocity_rad_s = None
+        self.spindle_velocity_rad_s = None
         # The kept reports are rows [end − count, end) of buffers twice REPORT_HISTORY long, slid back
-        # to the front when full: motor_at reads them as array views, with no copy per call.
+        # to the front when full: spindle_at reads them as array views, with no copy per call.
         self._report_times = np.empty(2 * REPORT_HISTORY)
         self._report_positions = np.empty((2 * REPORT_HISTORY, len(MUSCLES)))
         self._report_end = self._report_count = 0
@@ -95,15 +95,15 @@ class PlantSimulation:
             self.joint_names = MUSCLES
             self.eye = EyeModel.from_description(description, path=cable_path)
             rest = solve_equilibrium(self.eye, np.eye(3))
-            self.motor_rad = rest.motor_positions_rad.copy()
+            self.spindle_rad = rest.spindle_rad.copy()
             self.rotation = rest.rotation.copy()
-            self.motor_velocity_rad_s = np.zeros(6)
+            self.spindle_velocity_rad_s = np.zeros(6)
             self._stepper = SingleEyeStepper(self.eye)
-            self.tensions_n = self.eye.tensions(self.rotation, self.motor_rad)
+            self.tensions_n = self.eye.tensions(self.rotation, self.spindle_rad)
         else:
             self.joint_names = NORI_MOTORS
             self.eye = TwoTendonEye.from_description(description.nori, model=model.removeprefix("nori-"))
-            self.motor_rad = np.zeros(2)
+            self.spindle_rad = np.zeros(2)
             self.rotation = np.eye(3)
             self._tendon_velocity = np.zeros(2)
             self.tensions_n = None
@@ -133,16 +133,16 @@ class PlantSimulation:
             self.counters.dropped[reason[0]] += 1
             return f"{reason[0]}: {reason[1]}"
         by_name = dict(zip(names, positions))
-        new_motor = np.array([by_name[name] for name in self.joint_names], dtype=float)
+        new_spindle = np.array([by_name[name] for name in self.joint_names], dtype=float)
         if self.tensions_n is None:
             elapsed = stamp_s - self._last_sample_time_s
-            self._tendon_velocity = (self.eye.pulley_radius_m * (new_motor - self.motor_rad) / elapsed
+            self._tendon_velocity = (self.eye.pulley_radius_m * (new_spindle - self.spindle_rad) / elapsed
                                      if math.isfinite(elapsed) and elapsed > 0.0 else np.zeros(2))
-        self.motor_rad = new_motor
-        if self.motor_velocity_rad_s is not None:
+        self.spindle_rad = new_spindle
+        if self.spindle_velocity_rad_s is not None:
             by_name = dict(zip(names, velocities)) if velocities else dict.fromkeys(names, 0.0)
-            self.motor_velocity_rad_s = np.array([by_name[name] for name in self.joint_names], dtype=float)
-            self._keep_report(stamp_s, new_motor)
+            self.spindle_velocity_rad_s = np.array([by_name[name] for name in self.joint_names], dtype=float)
+            self._keep_report(stamp_s, new_spindle)
         self._last_sample_time_s = stamp_s
         self.counters.accepted += 1
         return None
@@ -167,16 +167,16 @@ class PlantSimulation:
         """Stamp of the newest motor report kept (six-cable eye), s, or None."""
         return float(self._report_times[self._report_end - 1]) if self._report_count else None
 
-    def motor_at(self, times_s) -> np.ndarray:
+    def spindle_at(self, times_s) -> np.ndarray:
         """The spindle angles (..., motors) at ``times_s`` (s): interpolated between the kept reports,
         the newest one's first-order hold after it, the oldest one's angles before it (module doc)."""
         times = np.asarray(times_s, dtype=float)
-        if self.motor_velocity_rad_s is None or not self._report_count:
-            return np.broadcast_to(self.motor_rad, times.shape + self.motor_rad.shape)
+        if self.spindle_velocity_rad_s is None or not self._report_count:
+            return np.broadcast_to(self.spindle_rad, times.shape + self.spindle_rad.shape)
         kept = slice(self._report_end - self._report_count, self._report_end)
         report_times, positions = self._report_times[kept], self._report_positions[kept]
         ahead = np.clip(times - report_times[-1], 0.0, MAX_EXTRAPOLATION_S)
-        angles = self.motor_rad + ahead[..., None] * self.motor_velocity_rad_s
+        angles = self.spindle_rad + ahead[..., None] * self.spindle_velocity_rad_s
         if len(report_times) > 1:
             inside = times < report_times[-1]
             after = np.clip(np.searchsorted(report_times, times, side="right"), 1, len(report_times) - 1)
@@ -213,20 +213,20 @@ class PlantSimulation:
                                                steps=1)
         elif self.integrator == "rkmk4":
             midpoints = start + (np.arange(steps) + 0.5) * self.physics_dt_s
-            self.rotation, self.omega = self._stepper.advance(self.rotation, self.omega, self.motor_at(midpoints),
+            self.rotation, self.omega = self._stepper.advance(self.rotation, self.omega, self.spindle_at(midpoints),
                                                               self.physics_dt_s, steps)
         elif steps:
             self._advance_reference(start, steps * self.physics_dt_s)
         self.time_s = start + steps * self.physics_dt_s
         self._quaternion = None
         if self.tensions_n is not None:
-            self.tensions_n = self.eye.tensions(self.rotation, self.motor_at(self.time_s))
+            self.tensions_n = self.eye.tensions(self.rotation, self.spindle_at(self.time_s))
 
     def _advance_reference(self, start_s: float, duration_s: float) -> None:
         quaternion = Rotation.from_matrix(self.rotation).as_quat()
 
         def rhs(t, y):
-            return quaternion_state_derivative(self.eye, y, self.motor_at(start_s + t))
+            return quaternion_state_derivative(self.eye, y, self.spindle_at(start_s + t))
 
         solution = solve_ivp(rhs, (0.0, duration_s), np.concatenate([quaternion, self.omega]), method="DOP853",
                              rtol=1e-10, atol=1e-12)

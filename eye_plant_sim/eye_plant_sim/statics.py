@@ -15,7 +15,7 @@ pretension. It keeps co-contraction at the robot's designed level instead of dri
 the no-slack minimum, which would leave no margin for the dynamics.
 
 **Stability.** The stiffness ``K = −∂τ/∂η`` at the equilibrium (symmetric there, see
-:mod:`eye_plant_sim.linearize`) must be positive definite — with positive damping the
+:mod:`eye_plant_sim.equilibrium`) must be positive definite — with positive damping the
 equilibrium is then asymptotically stable — and, to be useful, at least
 :data:`STIFFNESS_MARGIN_N_M_PER_RAD` in every direction. Its eigenvalues are reported. K is affine in the
 tensions, ``K(t) = Σ k g gᵀ + Σ t_m H_m`` (H_m the path-length Hessians), and a wrapped cable
@@ -29,9 +29,8 @@ orientation reported unstable.
 
 from __future__ import annotations
 
-import math
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import clarabel
 import daqp
@@ -43,6 +42,7 @@ from eye_description.frames import from_gaze_angles, listing_from_gaze_angles
 
 from . import so3
 from .dynamics import EyeModel
+from .equilibrium import StaticEquilibrium, stiffness, stiffness_terms
 
 #: Smallest stiffness eigenvalue (N·m/rad) an equilibrium must have to count as stable. A merely
 #: positive K is not enough in practice: with K → 0 the restoring torque is dominated by the
@@ -57,35 +57,6 @@ BASIN_RADIUS_RAD = np.radians(2.0)
 _SQRT2 = np.sqrt(2.0)
 _BASIN_DIRECTIONS = np.vstack([np.eye(3), -np.eye(3),
                                np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) / np.sqrt(3)])
-
-
-@dataclass(frozen=True)
-class Equilibrium:
-    """An equilibrium of the eye at ``rotation`` (or why there is none).
-
-    ``reason`` is empty when ``feasible``; otherwise it says which constraint fails
-    ("cables", "tension limits", "motor limits", "unstable").
-    """
-
-    feasible: bool
-    reason: str
-    rotation: np.ndarray                 # (3, 3)
-    motor_positions_rad: np.ndarray      # (6,), NaN when infeasible
-    tensions_n: np.ndarray               # (6,), NaN when infeasible
-    stiffness_eigenvalues: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))  # N·m/rad
-
-    @property
-    def min_tension_n(self) -> float:
-        return float(np.min(self.tensions_n))
-
-    def as_dict(self) -> dict:
-        """JSON-ready: NaN (no solution) becomes None."""
-        clean = lambda values: [None if math.isnan(v) else float(v) for v in np.asarray(values, dtype=float)]
-        minimum = self.min_tension_n
-        return {"feasible": self.feasible, "reason": self.reason,
-                "motor_positions_rad": clean(self.motor_positions_rad), "tensions_n": clean(self.tensions_n),
-                "min_tension_n": None if math.isnan(minimum) else minimum,
-                "stiffness_eigenvalues_n_m_per_rad": clean(self.stiffness_eigenvalues)}
 
 
 def orientation_from_angles(horizontal_rad, vertical_rad, torsion_rad=0.0) -> Rotation:
@@ -117,24 +88,6 @@ def _qp(gradients, passive_torque, lower, upper, target):
     return x
 
 
-def stiffness_matrix(model: EyeModel, rotation: np.ndarray, tensions: np.ndarray) -> np.ndarray:
-    """``K = −∂τ/∂η`` (3, 3) with every cable taut at the given tensions (see :mod:`.linearize`)."""
-    from .linearize import torque_jacobians
-
-    d_tau_d_eta, _, _ = torque_jacobians(model, rotation, tensions)
-    return -d_tau_d_eta
-
-
-def _stiffness_terms(model: EyeModel, rotation: np.ndarray, gradient: np.ndarray):
-    """``K(t) = K0 + Σ t_m H_m`` (symmetric part) for taut cables: returns K0 (3, 3) and H (6, 3, 3)."""
-    hessian = model.length_hessians(rotation)
-    k0 = model.stiffness_n_per_m * gradient.T @ gradient
-    if model.orbital_stiffness_n_m_per_rad:
-        jr = so3.right_jacobian_inverse(so3.log(rotation))
-        k0 = k0 + model.orbital_stiffness_n_m_per_rad * 0.5 * (jr + jr.T)
-    return k0, hessian
-
-
 def _svec(matrices: np.ndarray) -> np.ndarray:
     """Clarabel's PSD-triangle vectorisation: upper triangle by columns, off-diagonals × √2."""
     m = np.asarray(matrices)
@@ -163,8 +116,8 @@ def _stable_qp(gradient, passive_torque, lower, upper, target, k0, hessians):
     return np.clip(t, lower, upper)
 
 
-def solve_equilibrium(model: EyeModel, rotation, check_stability: bool = True) -> Equilibrium:
-    """Motor angles and tensions that hold the eye at rest at ``rotation`` (Rotation or 3×3)."""
+def solve_equilibrium(model: EyeModel, rotation, check_stability: bool = True) -> StaticEquilibrium:
+    """Spindle angles and tensions that hold the eye at rest at ``rotation`` (Rotation or 3×3)."""
     matrix = rotation.as_matrix() if isinstance(rotation, Rotation) else np.asarray(rotation, dtype=float)
     length, gradient = model.path_lengths(matrix)
     passive = np.zeros(3)
@@ -180,7 +133,7 @@ def solve_equilibrium(model: EyeModel, rotation, check_stability: bool = True) -
     nan6 = np.full(model.n_cables, np.nan)
 
     def infeasible(reason):
-        return Equilibrium(False, reason, matrix, nan6, nan6)
+        return StaticEquilibrium(False, reason, matrix, nan6, nan6)
 
     tensions = None
     if np.all(lower <= upper):
@@ -193,7 +146,7 @@ def solve_equilibrium(model: EyeModel, rotation, check_stability: bool = True) -
         return infeasible("motor limits: the tensions that hold the eye here need a motor beyond its position limits")
     eigenvalues = np.full(3, np.nan)
     if check_stability:
-        k0, hessians = _stiffness_terms(model, matrix, gradient)
+        k0, hessians = stiffness_terms(model, matrix, gradient=gradient)
         eigenvalues = np.linalg.eigvalsh(k0 + np.einsum("m,mij->ij", tensions, hessians))
         if eigenvalues.min() < STIFFNESS_MARGIN_N_M_PER_RAD:
             stable = _stable_qp(gradient, passive, lower, upper, model.pretension_n, k0, hessians)
@@ -203,37 +156,28 @@ def solve_equilibrium(model: EyeModel, rotation, check_stability: bool = True) -
                         and np.abs(gradient.T @ stable - passive).max() < 1e-9):
                     tensions, eigenvalues = stable, stable_eigenvalues
         if eigenvalues.min() < STIFFNESS_MARGIN_N_M_PER_RAD * (1 - 1e-6):
-            motors = (model.rest_length_m + tensions / k - length) / r_s
-            return Equilibrium(False, f"unstable: no taut, in-limits tension set gives a stiffness of at least "
-                               f"{STIFFNESS_MARGIN_N_M_PER_RAD} N*m/rad in every direction (closest to pretension: "
-                               f"smallest eigenvalue {eigenvalues.min():.4g} N*m/rad)",
-                               matrix, motors, tensions, eigenvalues)
-    motors = (model.rest_length_m + tensions / k - length) / r_s
+            spindle = (model.rest_length_m + tensions / k - length) / r_s
+            return StaticEquilibrium(False, f"unstable: no taut, in-limits tension set gives a stiffness of at "
+                                     f"least {STIFFNESS_MARGIN_N_M_PER_RAD} N*m/rad in every direction (closest to "
+                                     f"pretension: smallest eigenvalue {eigenvalues.min():.4g} N*m/rad)",
+                                     matrix, spindle, tensions, eigenvalues)
+    spindle = (model.rest_length_m + tensions / k - length) / r_s
     if check_stability:
-        softest = _softest_stiffness_nearby(model, matrix, motors)
+        softest = _softest_stiffness_nearby(model, matrix, spindle)
         if softest <= 0.0:
-            return Equilibrium(False, f"unstable: the stiffness is positive definite here but not within "
-                               f"{np.degrees(BASIN_RADIUS_RAD):g} deg of the target (smallest eigenvalue there "
-                               f"{softest:.4g} N*m/rad): a small disturbance escapes", matrix, motors, tensions,
-                               eigenvalues)
-    return Equilibrium(True, "", matrix, motors, tensions, eigenvalues)
+            return StaticEquilibrium(False, f"unstable: the stiffness is positive definite here but not within "
+                                     f"{np.degrees(BASIN_RADIUS_RAD):g} deg of the target (smallest eigenvalue "
+                                     f"there {softest:.4g} N*m/rad): a small disturbance escapes", matrix, spindle,
+                                     tensions, eigenvalues)
+    return StaticEquilibrium(True, "", matrix, spindle, tensions, eigenvalues)
 
 
-def _softest_stiffness_nearby(model: EyeModel, rotation: np.ndarray, motors: np.ndarray) -> float:
-    """Smallest eigenvalue of sym(−∂τ/∂η) on the sphere of :data:`BASIN_RADIUS_RAD` around ``rotation``.
-
-    The symmetric part of −∂τ/∂η is ``Σ k g gᵀ + Σ t H`` (+ the passive term; the ``½ t [g]×`` of
-    :func:`eye_plant_sim.linearize.torque_jacobians` is skew), evaluated for all directions at once.
-    """
+def _softest_stiffness_nearby(model: EyeModel, rotation: np.ndarray, spindle_rad: np.ndarray) -> float:
+    """Smallest eigenvalue of sym(−∂τ/∂η) on the sphere of :data:`BASIN_RADIUS_RAD` around ``rotation``,
+    with the spindles held at ``spindle_rad`` (:func:`eye_plant_sim.equilibrium.stiffness`, all directions at once)."""
     nearby = rotation @ so3.exp(BASIN_RADIUS_RAD * _BASIN_DIRECTIONS)
-    _, _, tensions, gradient = model.cable_state(nearby, motors)
-    hessian = model.length_hessians(nearby)
-    k = model.stiffness_n_per_m * (tensions > 0.0)
-    stiffness = (np.einsum("bm,bmi,bmj->bij", k, gradient, gradient) + np.einsum("bm,bmij->bij", tensions, hessian))
-    if model.orbital_stiffness_n_m_per_rad:
-        jr = so3.right_jacobian_inverse(so3.log(nearby))
-        stiffness = stiffness + model.orbital_stiffness_n_m_per_rad * 0.5 * (jr + np.swapaxes(jr, -1, -2))
-    return float(np.linalg.eigvalsh(stiffness).min())
+    _, _, tensions, gradient = model.cable_state(nearby, spindle_rad)
+    return float(np.linalg.eigvalsh(stiffness(model, nearby, tensions, gradient=gradient)).min())
 
 
 @dataclass(frozen=True)

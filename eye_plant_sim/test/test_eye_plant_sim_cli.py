@@ -20,7 +20,7 @@ def run_json(capsys, *argv):
 def test_equilibrium(capsys):
     result = run_json(capsys, "equilibrium", "--gaze", "20", "10", "--torsion", "2")
     assert result["feasible"] is True
-    assert len(result["motor_positions_rad"]) == 6 and len(result["tensions_n"]) == 6
+    assert len(result["spindle_rad"]) == 6 and len(result["tensions_n"]) == 6
     assert result["min_tension_n"] == min(result["tensions_n"]) >= 0.5
 
 

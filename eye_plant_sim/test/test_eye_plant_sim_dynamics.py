@@ -119,8 +119,8 @@ def test_fixed_step_stays_within_0p05_deg_of_the_reference_over_a_saccade_step(m
     goal = solve_equilibrium(model, orientation_from_angles(math.radians(25.0), math.radians(10.0)))
     assert start.feasible and goal.feasible
     duration = 0.3
-    fixed = simulate(model, start.rotation, np.zeros(3), goal.motor_positions_rad, duration, 1e-3)
-    reference = simulate_reference(model, start.rotation, np.zeros(3), goal.motor_positions_rad, duration,
+    fixed = simulate(model, start.rotation, np.zeros(3), goal.spindle_rad, duration, 1e-3)
+    reference = simulate_reference(model, start.rotation, np.zeros(3), goal.spindle_rad, duration,
                                    sample_times_s=fixed.time_s)
     error = angle_between_deg(fixed.rotation, reference.rotation)
     travelled = angle_between_deg(start.rotation, goal.rotation)

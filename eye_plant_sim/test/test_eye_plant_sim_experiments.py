@@ -48,10 +48,10 @@ def test_an_unfollowable_motor_command_is_not_followed_by_the_eye(description):
     """A 90 deg spindle step asked in 1 ms takes the XM430 at least 90 deg / 77 rpm; so does the eye."""
     model = EyeModel.from_description(description)
     start = solve_equilibrium(model, np.eye(3))
-    goal = start.motor_positions_rad.copy()
+    goal = start.spindle_rad.copy()
     goal[0] += np.radians(45.0)
     goal[1] -= np.radians(45.0)
-    plant = CoupledPlant(model, description.motor, start.rotation, start.motor_positions_rad)
+    plant = CoupledPlant(model, description.motor, start.rotation, start.spindle_rad)
     moved_in_10ms = None
     for index in range(100):
         plant.step(1e-3, mode=OperatingMode.POSITION, goal_position_rad=goal)
@@ -60,5 +60,5 @@ def test_an_unfollowable_motor_command_is_not_followed_by_the_eye(description):
         assert plant.motors.velocity_rad_s[0] <= description.motor.no_load_speed_rad_s * (1 + 1e-9)
         assert np.abs(plant.motors.velocity_rad_s).max() <= description.motor.no_load_speed_rad_s * 1.01
         if index == 9:
-            moved_in_10ms = plant.motors.position_rad[0] - start.motor_positions_rad[0]
+            moved_in_10ms = plant.motors.position_rad[0] - start.spindle_rad[0]
     assert moved_in_10ms <= description.motor.no_load_speed_rad_s * 0.010 + 1e-9

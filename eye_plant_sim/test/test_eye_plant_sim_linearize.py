@@ -36,7 +36,7 @@ def test_jacobians_match_central_differences(description, path, angles_deg, pull
     assert np.abs(linear.A - a_fd).max() <= 1e-4 * np.abs(a_fd).max()
     assert np.abs(linear.B - b_fd).max() <= 1e-4 * np.abs(b_fd).max()
     # Tension sensitivities for the no-slack constraints.
-    tension = lambda xi, du: model.tensions(equilibrium.rotation @ so3.exp(xi[:3]), equilibrium.motor_positions_rad + du)
+    tension = lambda xi, du: model.tensions(equilibrium.rotation @ so3.exp(xi[:3]), equilibrium.spindle_rad + du)
     ts_fd = central_difference(lambda xi: tension(xi, np.zeros(6)), np.zeros(6))
     tu_fd = central_difference(lambda du: tension(np.zeros(6), du), np.zeros(6))
     assert np.abs(linear.tension_state - ts_fd).max() <= 1e-4 * np.abs(ts_fd).max()
@@ -61,7 +61,7 @@ def test_linear_step_response_tracks_the_nonlinear_one_for_small_steps(descripti
     model = EyeModel.from_description(description)
     start = solve_equilibrium(model, orientation_from_angles(math.radians(10), 0.0))
     target = solve_equilibrium(model, orientation_from_angles(math.radians(11), math.radians(0.5)))
-    du = target.motor_positions_rad - start.motor_positions_rad
+    du = target.spindle_rad - start.spindle_rad
     dt, steps = 1e-3, 300
     discrete = linearize(model, start).discretize(dt)
     xi = np.zeros(6)
@@ -69,7 +69,7 @@ def test_linear_step_response_tracks_the_nonlinear_one_for_small_steps(descripti
     for _ in range(steps + 1):
         linear_eta.append(xi[:3].copy())
         xi = discrete.A @ xi + discrete.B @ du
-    nonlinear = simulate(model, start.rotation, np.zeros(3), target.motor_positions_rad, steps * dt, dt)
+    nonlinear = simulate(model, start.rotation, np.zeros(3), target.spindle_rad, steps * dt, dt)
     nonlinear_eta = so3.log(np.swapaxes(start.rotation, -1, -2) @ nonlinear.rotation)
     amplitude = np.linalg.norm(nonlinear_eta[-1])
     assert math.degrees(amplitude) > 0.8

@@ -68,7 +68,7 @@ def test_plant_follows_motor_states_and_drops_bad_input(ros_run, probe):
     assert list(probe.tensions[-1].name) == list(MUSCLES)
 
     def reached():
-        probe.send(target.motor_positions_rad)
+        probe.send(target.spindle_rad)
         if not probe.orientations:
             return False
         error = (Rotation.from_matrix(target.rotation).inv() * gaze_from(probe.orientations[-1])).magnitude()
@@ -83,9 +83,9 @@ def test_plant_follows_motor_states_and_drops_bad_input(ros_run, probe):
 
     # Bad samples: non-finite, wrong count, unknown names, time going backwards.
     probe.send([math.nan] * 6)
-    probe.send(target.motor_positions_rad[:5], names=MUSCLES[:5])
-    probe.send(target.motor_positions_rad, names=("MR", "LR", "SR", "IR", "SO", "XX"))
-    probe.send(target.motor_positions_rad, stamp_s=1.0)
+    probe.send(target.spindle_rad[:5], names=MUSCLES[:5])
+    probe.send(target.spindle_rad, names=("MR", "LR", "SR", "IR", "SO", "XX"))
+    probe.send(target.spindle_rad, stamp_s=1.0)
     expected = {"dropped_non_finite", "dropped_wrong_count", "dropped_unknown_names", "dropped_time_backwards"}
     probe.wait(lambda: all((probe.diagnostic(k) or "0") != "0" for k in expected), what="dropped counts")
     # The eye is still where the last good command holds it, and the node is still publishing.
@@ -131,7 +131,7 @@ def test_lockstep_steps_only_when_its_inputs_have_come(ros_run, ros_probe, probe
     """The plant owns /clock and takes a 5 ms tick only with the motor report for it and the gate's
     release: simulated time stops without them, whatever the wall clock does (eye_plant_sim.lockstep)."""
     rest = solve_equilibrium(EyeModel.from_description(load_description(with_camera=False)), np.eye(3))
-    motors = Motors(ros_probe, MUSCLES, rest.motor_positions_rad)
+    motors = Motors(ros_probe, MUSCLES, rest.spindle_rad)
     release = ros_probe.publisher(ClockMessage, "test/release")
     node = ros_run("eye_plant_sim", "plant_sim", "--ros-args", "-p", "lockstep:=true", "-p", "camera_rate_hz:=0.0",
                    "-p", "real_time_factor:=100.0", "-p", "lockstep_gates:=[test/release]")
@@ -184,10 +184,10 @@ def test_simulation_core_checks_input_without_ros():
     from eye_plant_sim.simulation import PlantSimulation
 
     simulation = PlantSimulation(load_description(with_camera=False))
-    rest = simulation.motor_rad.copy()
+    rest = simulation.spindle_rad.copy()
     assert simulation.apply_motor_state(MUSCLES, rest + 0.01, 1.0) is None
     assert simulation.apply_motor_state(list(reversed(MUSCLES)), list(reversed(rest + 0.02)), 1.1) is None
-    np.testing.assert_allclose(simulation.motor_rad, rest + 0.02)            # matched by name, not order
+    np.testing.assert_allclose(simulation.spindle_rad, rest + 0.02)            # matched by name, not order
     assert simulation.apply_motor_state(MUSCLES, rest, 0.5).startswith("time_backwards")
     assert simulation.apply_motor_state(MUSCLES, [math.inf] * 6, 1.2).startswith("non_finite")
     assert simulation.counters.accepted == 2 and simulation.counters.dropped_total == 2

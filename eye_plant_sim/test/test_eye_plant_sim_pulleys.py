@@ -129,10 +129,10 @@ def test_equilibria_balance_exactly_and_hold_the_eye(description, option, angles
     model = model_for(description, option)
     result = solve_equilibrium(model, orientation_from_angles(*np.radians(angles_deg)))
     assert result.feasible, result.reason
-    torque, tensions = model.cable_torque(result.rotation, result.motor_positions_rad)
+    torque, tensions = model.cable_torque(result.rotation, result.spindle_rad)
     assert np.abs(torque).max() < 1e-10 and tensions.min() >= model.min_tension_n - 1e-9
     pushed = result.rotation @ so3.exp(np.radians([0.5, -0.5, 0.5]))
-    settled, _ = SingleEyeStepper(model).advance(pushed, np.zeros(3), result.motor_positions_rad, 1e-3, 300)
+    settled, _ = SingleEyeStepper(model).advance(pushed, np.zeros(3), result.spindle_rad, 1e-3, 300)
     assert np.degrees(np.linalg.norm(so3.log(result.rotation.T @ settled))) < 0.05
 
 

@@ -8,8 +8,9 @@ import pytest
 from eye_description.description import load_description, with_pulleys
 from eye_plant_sim import so3
 from eye_plant_sim.dynamics import EyeModel, SingleEyeStepper
-from eye_plant_sim.statics import (orientation_from_angles, reachable_range, solve_equilibrium, stiffness_matrix,
-                                   workspace_map)
+from eye_plant_sim.equilibrium import stiffness
+from eye_plant_sim.statics import (STIFFNESS_MARGIN_N_M_PER_RAD, orientation_from_angles, reachable_range,
+                                   solve_equilibrium, workspace_map)
 
 
 @pytest.fixture(scope="module")
@@ -56,12 +57,12 @@ def test_muscle_actions_at_primary_position_match_table_i(any_model):
 def test_equilibrium_balances_torque_exactly_within_every_limit(model, angles_deg):
     result = solve_equilibrium(model, orientation_from_angles(*np.radians(angles_deg)))
     assert result.feasible, result.reason
-    torque, tensions = model.cable_torque(result.rotation, result.motor_positions_rad)
+    torque, tensions = model.cable_torque(result.rotation, result.spindle_rad)
     assert np.abs(torque).max() < 1e-10
     np.testing.assert_allclose(tensions, result.tensions_n, rtol=1e-9)
     assert tensions.min() >= model.min_tension_n - 1e-9 and tensions.max() <= model.max_tension_n + 1e-9
     low, high = model.motor_limits_rad
-    assert np.all(result.motor_positions_rad >= low) and np.all(result.motor_positions_rad <= high)
+    assert np.all(result.spindle_rad >= low) and np.all(result.spindle_rad <= high)
     assert result.stiffness_eigenvalues.min() > 0
 
 
@@ -85,7 +86,7 @@ def test_holding_the_command_keeps_the_eye_within_0p01_deg_for_2_s(model, angles
     rotation, omega = result.rotation.copy(), np.zeros(3)
     worst_angle, lowest_tension = 0.0, np.inf
     for _ in range(2000):
-        rotation, omega, tension = stepper.step(rotation, omega, result.motor_positions_rad, 1e-3)
+        rotation, omega, tension = stepper.step(rotation, omega, result.spindle_rad, 1e-3)
         worst_angle = max(worst_angle, float(np.linalg.norm(so3.log(result.rotation.T @ rotation))))
         lowest_tension = min(lowest_tension, float(tension.min()))
     assert math.degrees(worst_angle) < 0.01
@@ -97,16 +98,20 @@ def test_a_stable_equilibrium_pulls_a_perturbed_eye_back(model):
     stepper = SingleEyeStepper(model)
     rotation, omega = result.rotation @ so3.exp(np.radians([2.0, -2.0, 2.0])), np.zeros(3)
     for _ in range(1500):
-        rotation, omega, _ = stepper.step(rotation, omega, result.motor_positions_rad, 1e-3)
+        rotation, omega, _ = stepper.step(rotation, omega, result.spindle_rad, 1e-3)
     assert math.degrees(np.linalg.norm(so3.log(result.rotation.T @ rotation))) < 0.01
-    assert np.all(np.linalg.eigvalsh(0.5 * (stiffness_matrix(model, result.rotation, result.tensions_n)
-                                            + stiffness_matrix(model, result.rotation, result.tensions_n).T)) > 0)
+    # At an equilibrium the skew parts of −∂τ/∂η cancel: the full Jacobian is the symmetric stiffness.
+    full = stiffness(model, result.rotation, result.tensions_n, symmetric=False)
+    scale = np.abs(full).max()
+    np.testing.assert_allclose(full, full.T, atol=1e-9 * scale)
+    np.testing.assert_allclose(stiffness(model, result.rotation, result.tensions_n), full, atol=1e-9 * scale)
+    assert np.linalg.eigvalsh(full).min() >= STIFFNESS_MARGIN_N_M_PER_RAD * (1 - 1e-6)
 
 
 def test_unreachable_orientations_say_why(model):
     result = solve_equilibrium(model, orientation_from_angles(math.radians(40), math.radians(25)))
     assert not result.feasible and result.reason.startswith("cables")
-    assert np.isnan(result.motor_positions_rad).all()
+    assert np.isnan(result.spindle_rad).all()
     tight = EyeModel.from_description(load_description(with_camera=False), motor_limits_rad=(-0.05, 0.05))
     result = solve_equilibrium(tight, orientation_from_angles(math.radians(-30), 0.0))
     assert not result.feasible and result.reason.startswith("motor limits")
@@ -140,7 +145,7 @@ def test_equilibria_just_inside_the_range_survive_a_disturbance(model):
         for push in ([1.0, 1.0, 1.0], [-1.0, -1.0, -1.0]):
             rotation, omega = result.rotation @ so3.exp(np.radians(push)), np.zeros(3)
             for _ in range(3000):
-                rotation, omega, _ = stepper.step(rotation, omega, result.motor_positions_rad, 1e-3)
+                rotation, omega, _ = stepper.step(rotation, omega, result.spindle_rad, 1e-3)
             assert math.degrees(np.linalg.norm(so3.log(result.rotation.T @ rotation))) < 0.01
 
 
@@ -153,5 +158,5 @@ def test_a_positive_stiffness_with_a_tiny_basin_is_reported_unstable(model):
     stepper = SingleEyeStepper(model)
     rotation, omega = result.rotation @ so3.exp(np.radians([1.0, 1.0, 1.0])), np.zeros(3)
     for _ in range(3000):
-        rotation, omega, _ = stepper.step(rotation, omega, result.motor_positions_rad, 1e-3)
+        rotation, omega, _ = stepper.step(rotation, omega, result.spindle_rad, 1e-3)
     assert math.degrees(np.linalg.norm(so3.log(result.rotation.T @ rotation))) > 1.0
