@@ -39,7 +39,7 @@ from eye_controller.planner import PlannerConfig, SaccadePlan, SaccadePlanner
 from eye_controller.plant_models import PlantModels
 from eye_controller.qp import SOLVERS
 from eye_controller.statistics import SaccadeRun, batch_statistics
-from eye_controller.targets import TorsionRule, direction_from_angles, saccade_walk
+from eye_controller.targets import TorsionRule, direction_from_angles, random_saccades, saccade_walk
 from eye_description.description import PULLEY_MODELS, load_description, with_pulleys
 from eye_description.frames import MUSCLES, as_gaze_angles, gaze_direction, torsion_from_listing
 
@@ -126,32 +126,11 @@ def single(args) -> dict:
     return result
 
 
-def random_saccades(planner: SaccadePlanner, count: int, min_amp_deg: float, max_amp_deg: float, seed: int,
-                    eccentricity_deg: float = 30.0, max_tries: int = 200):
-    """Seeded random (start, target direction) pairs, both ends feasible, amplitudes in [min, max]."""
-    rng = np.random.default_rng(seed)
-    listing = TorsionRule()
-    pairs = []
-    while len(pairs) < count:
-        for _ in range(max_tries):
-            h0, v0 = np.deg2rad(rng.uniform(-eccentricity_deg, eccentricity_deg, 2))
-            amplitude = np.deg2rad(rng.uniform(min_amp_deg, max_amp_deg))
-            heading = rng.uniform(0.0, 2.0 * np.pi)
-            start = listing.target(direction_from_angles(h0, v0))
-            start_direction = gaze_direction(start)
-            axis = start.apply([0.0, -np.sin(heading), np.cos(heading)])   # turns the gaze toward heading
-            direction = Rotation.from_rotvec(amplitude * axis).apply(start_direction)
-            h1, v1 = np.arctan2(direction[1], direction[0]), np.arcsin(np.clip(direction[2], -1, 1))
-            if max(abs(h1), abs(v1)) > np.deg2rad(eccentricity_deg) + amplitude:
-                continue
-            start_eq = planner.plant.equilibrium(start)
-            target_eq = planner.plant.equilibrium(listing.target(direction))
-            if start_eq.feasible and target_eq.feasible:
-                pairs.append((start, start_eq, direction))
-                break
-        else:
-            raise RuntimeError("could not draw a feasible saccade; the workspace is smaller than the sampling box")
-    return pairs
+def random_saccade_pairs(planner: SaccadePlanner, count: int, min_amp_deg: float, max_amp_deg: float, seed: int):
+    """(start, start equilibrium, target direction) of the thesis's batch: :func:`~eye_controller.targets.random_saccades`."""
+    pairs = random_saccades(lambda orientation: planner.plant.equilibrium(orientation).feasible, count, min_amp_deg,
+                            max_amp_deg, seed)
+    return [(start, planner.plant.equilibrium(start), direction) for start, direction in pairs]
 
 
 def walk_saccades(planner: SaccadePlanner, count: int, min_amp_deg: float, max_amp_deg: float, seed: int):
@@ -173,7 +152,7 @@ def batch(args) -> dict:
     plant = NonlinearPlant(planner.plant.description)
     runs, refusals = [], {}
     pairs = walk_saccades(planner, args.n, args.min_amp, args.max_amp, args.seed) if args.walk \
-        else random_saccades(planner, args.n, args.min_amp, args.max_amp, args.seed)
+        else random_saccade_pairs(planner, args.n, args.min_amp, args.max_amp, args.seed)
     records = []
     for start, start_eq, direction in _progress(pairs, len(pairs), "saccades"):
         plan = planner.plan_gaze(direction, start, start_eq)
@@ -265,7 +244,7 @@ def series(args) -> dict:
 def bench(args) -> dict:
     """Planning latency (duration search included) per solver on the same random saccades."""
     planner = _planner(args)
-    pairs = random_saccades(planner, args.n, 5.0, 40.0, args.seed)
+    pairs = random_saccade_pairs(planner, args.n, 5.0, 40.0, args.seed)
     for start, start_eq, direction in pairs[:3]:          # warm-up (imports, caches), not timed
         planner.plan_gaze(direction, start, start_eq)
     report: dict = {"n": args.n, "seed": args.seed, "cpu_count": os.cpu_count(),

@@ -34,7 +34,7 @@ from typing import Literal
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from eye_description.frames import gaze_direction, listing_rotation
+from eye_description.frames import as_gaze_angles, gaze_direction, listing_rotation
 
 TorsionMode = Literal["listing", "free"]
 TORSION_MODES: tuple[str, ...] = ("listing", "free")
@@ -161,6 +161,53 @@ def rotation_about_axis_perpendicular_to(normal: np.ndarray, start: np.ndarray, 
     return Rotation.from_rotvec(angle * axis)
 
 
+def _turned_gaze(rng: np.random.Generator, rotation: Rotation, direction: np.ndarray, min_amp_deg: float,
+                 max_amp_deg: float) -> tuple[np.ndarray, float]:
+    """``direction`` turned by an amplitude uniform in [min, max] deg toward a heading uniform in [0, 2π).
+
+    The heading is measured in the plane perpendicular to the line of sight of ``rotation`` (0 = up);
+    returns the new direction and the amplitude, rad.
+    """
+    amplitude = math.radians(rng.uniform(min_amp_deg, max_amp_deg))
+    heading = rng.uniform(0.0, 2.0 * math.pi)
+    axis = rotation.apply([0.0, -math.sin(heading), math.cos(heading)])
+    return Rotation.from_rotvec(amplitude * axis).apply(direction), amplitude
+
+
+def _fick_eccentricity(orientation: Rotation) -> float:
+    """The larger of the horizontal and vertical Fick angles' magnitudes, rad (:func:`as_gaze_angles`)."""
+    horizontal, vertical, _ = as_gaze_angles(orientation)
+    return max(abs(float(horizontal)), abs(float(vertical)))
+
+
+def random_saccades(feasible: Callable[[Rotation], bool], count: int, min_amp_deg: float, max_amp_deg: float,
+                    seed: int, eccentricity_deg: float = 30.0, max_tries: int = 200) -> list[tuple[Rotation, np.ndarray]]:
+    """Seeded random (start orientation, target direction) pairs of Listing's-law saccades (``eye-plan batch``).
+
+    Each start has Fick angles uniform within ±``eccentricity_deg``; its saccade turns the gaze by an
+    amplitude uniform in [min, max] deg toward a uniform random heading, and is kept when the target
+    lies within ±(``eccentricity_deg`` + amplitude) and ``feasible`` holds at both ends (their
+    no-slack equilibria exist).
+    """
+    rng = np.random.default_rng(seed)
+    listing = TorsionRule()
+    pairs = []
+    while len(pairs) < count:
+        for _ in range(max_tries):
+            start = listing.target(direction_from_angles(*np.deg2rad(rng.uniform(-eccentricity_deg, eccentricity_deg,
+                                                                                 2))))
+            direction, amplitude = _turned_gaze(rng, start, gaze_direction(start), min_amp_deg, max_amp_deg)
+            target = listing.target(direction)
+            if _fick_eccentricity(target) > math.radians(eccentricity_deg) + amplitude:
+                continue
+            if feasible(start) and feasible(target):
+                pairs.append((start, direction))
+                break
+        else:
+            raise RuntimeError("could not draw a feasible saccade; the workspace is smaller than the sampling box")
+    return pairs
+
+
 def saccade_walk(feasible: Callable[[Rotation], bool], count: int, min_amp_deg: float, max_amp_deg: float,
                  seed: int, eccentricity_deg: float = 30.0, max_tries: int = 500) -> list[Rotation]:
     """A seeded random walk of Listing's-law targets from primary position (``make demo``'s programme).
@@ -175,15 +222,10 @@ def saccade_walk(feasible: Callable[[Rotation], bool], count: int, min_amp_deg: 
     targets = []
     while len(targets) < count:
         for _ in range(max_tries):
-            amplitude = math.radians(rng.uniform(min_amp_deg, max_amp_deg))
-            heading = rng.uniform(0.0, 2.0 * math.pi)
-            start = listing.target(direction)
-            axis = start.apply([0.0, -math.sin(heading), math.cos(heading)])
-            candidate = Rotation.from_rotvec(amplitude * axis).apply(direction)
-            horizontal, vertical = math.atan2(candidate[1], candidate[0]), math.asin(np.clip(candidate[2], -1, 1))
-            if max(abs(horizontal), abs(vertical)) > math.radians(eccentricity_deg):
-                continue
+            candidate, _ = _turned_gaze(rng, listing.target(direction), direction, min_amp_deg, max_amp_deg)
             target = listing.target(candidate)
+            if _fick_eccentricity(target) > math.radians(eccentricity_deg):
+                continue
             if feasible(target):
                 targets.append(target)
                 direction = candidate

@@ -8,8 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from eye_controller.targets import TargetError, TorsionRule, checked_quaternion, direction_from_angles
-from eye_description.frames import gaze_direction, torsion_from_listing
+from eye_controller.targets import (TargetError, TorsionRule, checked_quaternion, direction_from_angles, random_saccades,
+                                   saccade_walk)
+from eye_description.frames import as_gaze_angles, gaze_direction, torsion_from_listing
 
 angles = st.floats(min_value=-np.deg2rad(40), max_value=np.deg2rad(40))
 
@@ -76,3 +77,43 @@ def test_invalid_quaternions_are_refused_with_the_reason(quaternion, match):
     with pytest.raises(TargetError, match=match):
         checked_quaternion(quaternion)
     assert checked_quaternion(Rotation.from_rotvec([0.1, 0.2, 0.3]).as_quat()).magnitude() > 0
+
+
+def _left_of_20_deg_is_infeasible(orientation: Rotation) -> bool:
+    """A stand-in workspace for the generators: no gaze more than 20 deg to the left."""
+    return as_gaze_angles(orientation)[0] <= np.deg2rad(20.0)
+
+
+def _gaze_angle_deg(start: Rotation, target: Rotation) -> float:
+    return float(np.rad2deg(np.arccos(np.clip(gaze_direction(start) @ gaze_direction(target), -1.0, 1.0))))
+
+
+def test_random_saccades_are_seeded_listing_saccades_of_the_asked_amplitudes_inside_the_workspace():
+    pairs = random_saccades(_left_of_20_deg_is_infeasible, 40, 5.0, 30.0, seed=3, eccentricity_deg=25.0)
+    assert len(pairs) == 40
+    listing = TorsionRule()
+    for start, direction in pairs:
+        target = listing.target(direction)
+        amplitude = _gaze_angle_deg(start, target)
+        assert 5.0 - 1e-9 <= amplitude <= 30.0 + 1e-9
+        assert abs(torsion_from_listing(start)) < 1e-12 and abs(torsion_from_listing(target)) < 1e-12
+        assert np.all(np.abs(np.rad2deg(as_gaze_angles(start)[:2])) <= 25.0 + 1e-9)
+        assert np.all(np.abs(np.rad2deg(as_gaze_angles(target)[:2])) <= 25.0 + amplitude + 1e-9)
+        assert _left_of_20_deg_is_infeasible(start) and _left_of_20_deg_is_infeasible(target)
+    again = random_saccades(_left_of_20_deg_is_infeasible, 40, 5.0, 30.0, seed=3, eccentricity_deg=25.0)
+    assert all(np.allclose(a[1], b[1], rtol=0, atol=0) for a, b in zip(pairs, again))
+    other = random_saccades(_left_of_20_deg_is_infeasible, 40, 5.0, 30.0, seed=4, eccentricity_deg=25.0)
+    assert not np.allclose([p[1] for p in pairs], [p[1] for p in other])
+
+
+def test_saccade_walk_chains_targets_from_primary_position_inside_the_workspace():
+    targets = saccade_walk(_left_of_20_deg_is_infeasible, 30, 5.0, 40.0, seed=0)
+    starts = [TorsionRule().primary_orientation] + targets[:-1]
+    for start, target in zip(starts, targets):
+        assert 5.0 - 1e-9 <= _gaze_angle_deg(start, target) <= 40.0 + 1e-9
+        assert abs(torsion_from_listing(target)) < 1e-12
+        assert np.all(np.abs(np.rad2deg(as_gaze_angles(target)[:2])) <= 30.0 + 1e-9)
+        assert _left_of_20_deg_is_infeasible(target)
+    with pytest.raises(RuntimeError, match="no feasible saccade"):
+        saccade_walk(lambda orientation: False, 1, 5.0, 40.0, seed=0, max_tries=20)
+
