@@ -13,17 +13,10 @@ stderr and only when stderr is a terminal.
 
 from __future__ import annotations
 
-import os
-
-# The planner's linear algebra is on small dense matrices (at most a few hundred rows), where BLAS
-# threads only contend for the cores: on this 2-core machine under load a 30×30 matrix exponential
-# took 14 ms with OpenBLAS's threads and 0.05 ms without. Set before numpy loads; a user's setting wins.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from dataclasses import replace
@@ -32,6 +25,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
+from eye_controller.blas import limit_to_one_thread
 from eye_controller.execution import SETTLE_S, ExecutedRun, NonlinearPlant
 from eye_controller.oculometrics import fit_duration, fit_peak_velocity, profile_shape
 from eye_controller.optimal_control import CostWeights
@@ -335,6 +329,7 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
+    limit_to_one_thread()
     if args.command == "batch":
         if args.n < 3 or not 0 < args.min_amp < args.max_amp:
             parser.error("batch needs --n >= 3 and 0 < --min-amp < --max-amp")

@@ -39,14 +39,6 @@ motors' position and speed limits before it is published.
 
 from __future__ import annotations
 
-import os
-
-# The planner's linear algebra is on small dense matrices (at most a few hundred rows), where BLAS
-# threads only contend for the cores: on this 2-core machine under load a 30×30 matrix exponential
-# took 14 ms with OpenBLAS's threads and 0.05 ms without. Set before numpy loads; a user's setting wins.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-
 import collections
 import math
 
@@ -62,6 +54,7 @@ from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from eye_controller.blas import limit_to_one_thread
 from eye_controller.optimal_control import CostWeights
 from eye_controller.planner import PlannerConfig, SaccadePlan, SaccadePlanner
 from eye_controller.plant_models import HeldEquilibrium, PlantModels
@@ -376,6 +369,7 @@ class SaccadePlannerNode(Node):
 
 def main(args=None) -> int:
     """Run the planner until Ctrl-C (SIGINT), SIGTERM or an external shutdown (:func:`spin_node`)."""
+    limit_to_one_thread()
     return spin_node(SaccadePlannerNode, name="saccade_planner", args=args)
 
 
