@@ -49,6 +49,15 @@ from eye_controller.qp import DEFAULT_SOLVER, SOLVERS
 from eye_controller.targets import TargetError, TorsionRule
 from eye_plant_sim import so3
 
+#: Distance below which the eye counts as resting at the previous plan's target, rad
+#: (:meth:`SaccadePlanner.resting_start`).
+SAME_ORIENTATION_RAD = float(np.deg2rad(0.5))
+
+
+class UnsafeTrajectory(ValueError):
+    """A trajectory that would leave the motors' position or speed limits (the message says by how much)."""
+
+
 #: Why a target can be refused (the ``reason`` of a refused :class:`SaccadePlan`).
 REFUSAL_REASONS: dict[str, str] = {
     "invalid_target": "the target is not a valid orientation or gaze direction",
@@ -165,6 +174,24 @@ class SaccadePlan:
         times = np.arange(0.0, self.duration_s, period_s)
         times = np.append(times, self.duration_s) if times[-1] < self.duration_s - 1e-12 else times
         return times, self.command_at(times)
+
+    def knots_from(self, spindle_rad: np.ndarray | None, speed_max_rad_s: np.ndarray,
+                   period_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """The knots (times s, commands rad) to send when the spindles are at ``spindle_rad`` (rad, or None).
+
+        When the spindles are away from the first command, a straight transfer from them comes first:
+        every motor at most ``speed_max_rad_s``, its duration rounded up to whole ``period_s``, so no
+        command ever jumps; the plan's knots follow, shifted by it. Transfers below 1 ms are left out.
+        """
+        times, commands = self.knot_times_s, self.knot_commands_rad
+        if spindle_rad is None:
+            return times, commands
+        spindle_rad = np.asarray(spindle_rad, dtype=float)
+        transfer = float(np.max(np.abs(commands[0] - spindle_rad) / speed_max_rad_s))
+        if transfer <= 1e-3:
+            return times, commands
+        transfer = period_s * math.ceil(transfer / period_s)
+        return np.concatenate([[0.0], times + transfer]), np.vstack([spindle_rad, commands])
 
     def summary(self) -> dict:
         """A JSON-ready summary (degrees where labelled)."""
@@ -355,6 +382,25 @@ class SaccadePlanner:
                 return refusal("invalid_start", f"start: {start_equilibrium.reason}", time.perf_counter() - clock,
                                start=start, target=target)
         return self._plan_between(start, start_equilibrium, target, target_equilibrium, clock)
+
+    def resting_start(self, start: Rotation, last_target: HeldEquilibrium | None
+                      ) -> tuple[Rotation, HeldEquilibrium | None]:
+        """The start to plan from: the last target's equilibrium when the eye rests within
+        :data:`SAME_ORIENTATION_RAD` of it (its exact orientation and held command), else ``start``
+        with no equilibrium (the planner solves it)."""
+        if last_target is not None and (last_target.rotation.inv() * start).magnitude() < SAME_ORIENTATION_RAD:
+            return last_target.rotation, last_target
+        return start, None
+
+    def trajectory(self, plan: SaccadePlan, spindle_rad: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The knots (times s, commands rad) that carry out an accepted ``plan`` from the spindles at
+        ``spindle_rad``: :meth:`SaccadePlan.knots_from` at the planned speed limit and knot period,
+        checked against the hardware limits; :class:`UnsafeTrajectory` if they would leave them."""
+        times, commands = plan.knots_from(spindle_rad, self.limits.speed_max_rad_s, self.config.knot_period_s)
+        violation = self.hardware_limits.command_violation(times, commands)
+        if violation > 0.0 or not np.all(np.isfinite(commands)):
+            raise UnsafeTrajectory(f"trajectory would exceed the motor limits by {violation:.3g}; not sent")
+        return times, commands
 
     # -- internals ----------------------------------------------------------------------------------
     def _path_model(self, start: Rotation, start_eq: HeldEquilibrium, target: Rotation, target_eq: HeldEquilibrium):

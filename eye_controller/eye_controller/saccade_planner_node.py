@@ -30,40 +30,47 @@ time it is meant for. The planner plans from the eye orientation and motor state
 time (it keeps the last :data:`STATE_HISTORY` of each, and a target waits until they have come),
 and the plan starts at that time plus ``start_delay_s`` (at least :data:`LOCKSTEP_START_DELAY_S`,
 so that the driver has it before its start). Plans are then the same whenever the messages
-arrive. The state subscriptions are reliable in lockstep (a target must not wait for a lost sample).
+arrive. The state subscriptions are reliable in lockstep (a target must not wait for a lost sample);
+in real time they take sensor-data QoS of depth 1 (only the newest 200 Hz sample counts).
 
 Bad input (NaN, non-unit quaternion, wrong frame, zero direction, unknown joint names) is
-logged, counted and dropped; the node keeps running. Every trajectory is checked against the
-motors' position and speed limits before it is published.
+logged (at most once per :data:`BAD_INPUT_LOG_PERIOD_S`), counted and dropped; the node keeps
+running. The trajectory of every plan (:meth:`~eye_controller.planner.SaccadePlanner.trajectory`:
+the transfer from the measured spindles, then the knots) is checked against the motors' position
+and speed limits before it is published.
 """
 
 from __future__ import annotations
 
 import collections
-import math
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rclpy.time import Time
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import JointTrajectory
 
 from eye_controller.blas import limit_to_one_thread
 from eye_controller.optimal_control import CostWeights
-from eye_controller.planner import PlannerConfig, SaccadePlan, SaccadePlanner
+from eye_controller.planner import PlannerConfig, SaccadePlan, SaccadePlanner, UnsafeTrajectory
 from eye_controller.plant_models import HeldEquilibrium, PlantModels
 from eye_controller.qp import SOLVERS
 from eye_controller.targets import (TargetError, TorsionRule, check_quaternion, checked_direction,
                                    checked_quaternion, direction_from_angles)
+from eye_description import diagnostics
 from eye_description.description import PULLEY_MODELS, load_description, with_pulleys
 from eye_description.frames import HEAD_FRAME, MUSCLES
+from eye_description.messages import joint_trajectory
 from eye_description.node_main import spin_node
+from eye_description.parameters import declare
+from eye_description.rate_monitor import OK, WARN
 
 #: Weights exposed as parameters: name → (CostWeights field, description).
 _WEIGHTS = {
@@ -75,21 +82,16 @@ _WEIGHTS = {
     "weight_last_command": ("last_command", "λuacc, paper 001 eq 40: final command vs exact equilibrium, 1/rad²"),
     "weight_path": ("path", "λpath (not in the paper): distance from the single-axis path to the target, 1/rad²"),
 }
-#: Distance below which the eye is taken to rest at the previous plan's target, rad.
-_SAME_ORIENTATION_RAD = np.deg2rad(0.5)
 #: Lockstep: eye states kept to plan from the one a target's stamp names (1 s of the plant's 200 Hz).
 STATE_HISTORY = 200
 #: Lockstep: the least delay from a target's stamp to its plan's start, s: four driver cycles, so the plan
 #: reaches the driver before it starts (the experiment holds simulated time until the plan is out).
 LOCKSTEP_START_DELAY_S = 0.02
-
-
-def _range(low: float, high: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=low, to_value=high, step=0.0)]
-
-
-def _stamp_s(stamp) -> float:
-    return stamp.sec + 1e-9 * stamp.nanosec
+#: Real time: the eye state at 200 Hz, of which only the newest sample counts (sensor-data QoS, depth 1).
+REAL_TIME_STATE_QOS = QoSProfile(depth=1, reliability=qos_profile_sensor_data.reliability,
+                                 durability=qos_profile_sensor_data.durability)
+#: Shortest interval between two log lines about bad input, s (every message is still counted).
+BAD_INPUT_LOG_PERIOD_S = 1.0
 
 
 class SaccadePlannerNode(Node):
@@ -97,43 +99,19 @@ class SaccadePlannerNode(Node):
 
     def __init__(self):
         super().__init__("saccade_planner")
-        defaults = PlannerConfig()
-        weights = CostWeights()
-        self._declare("torsion_mode", "listing", "target torsion for eye/target_gaze: 'listing' or 'free'")
-        self._declare("primary_horizontal_rad", 0.0, "primary direction, Fick horizontal (+ left), rad",
-                      _range(-0.5, 0.5))
-        self._declare("primary_vertical_rad", 0.0, "primary direction, Fick vertical (+ up), rad", _range(-0.5, 0.5))
-        self._declare("velocity_plane_gain", -1.0, "velocity-plane gain g in [0, 1] (0.5 = half-angle rule); "
-                      "-1 = plain Listing's law", _range(-1.0, 1.0))
-        for name, (field_name, description) in _WEIGHTS.items():
-            self._declare(name, float(getattr(weights, field_name)), description, _range(0.0, 1e12))
-        self._declare("knot_period_s", defaults.knot_period_s, "command knot spacing, s", _range(0.001, 0.05))
-        self._declare("max_duration_s", defaults.max_duration_s, "longest saccade considered, s", _range(0.02, 5.0))
-        self._declare("tension_margin_n", defaults.tension_margin_n, "planned margin above the minimum tension, N",
-                      _range(0.0, 10.0))
-        self._declare("speed_fraction", defaults.speed_fraction, "planned command speed / XM430 no-load speed",
-                      _range(0.05, 1.0))
-        self._declare("solver", defaults.solver, f"QP solver: one of {', '.join(SOLVERS)}")
-        self._declare("start_delay_s", 0.0, "trajectory start = now + this (0: start on arrival), s; in lockstep "
-                      f"the target's stamp + this, at least {LOCKSTEP_START_DELAY_S} s", _range(0.0, 1.0))
-        self.declare_parameter("lockstep", False, ParameterDescriptor(
-            description="plan from the state at each target's stamp, and start the plan at a stamped time (the "
-                        "sim graph's lockstep); fixed at start", read_only=True))
+        self._declare_parameters()
         self._lockstep = bool(self._param("lockstep"))
-        self.declare_parameter("pulleys", "none", ParameterDescriptor(
-            description=f"rectus cable routing of the plant model: one of {', '.join(PULLEY_MODELS)} (fixed at start; "
-                        "set it as the plant's)", read_only=True))
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         self._description = with_pulleys(load_description(), self._param("pulleys"))
         self._plant = PlantModels(self._description)
         self._planner = self._make_planner()
         self._orientation: tuple[float, float, float, float] | None = None   # checked (x, y, z, w)
-        self._motor_positions: np.ndarray | None = None
-        #: Lockstep: (stamp ns, value) of the latest eye orientations and motor positions, and the
+        self._spindle_rad: np.ndarray | None = None
+        #: Lockstep: (stamp ns, value) of the latest eye orientations and spindle angles, and the
         #: targets waiting for the state at their stamp.
         self._orientations: collections.deque = collections.deque(maxlen=STATE_HISTORY)
-        self._motor_history: collections.deque = collections.deque(maxlen=STATE_HISTORY)
+        self._spindle_history: collections.deque = collections.deque(maxlen=STATE_HISTORY)
         self._pending: collections.deque = collections.deque()
         self._last_target: HeldEquilibrium | None = None
         self.counts = {"accepted": 0, "refused": 0, "bad_input": 0}
@@ -143,17 +121,37 @@ class SaccadePlannerNode(Node):
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(QuaternionStamped, "eye/target", self._on_target, 10)
         self.create_subscription(Vector3Stamped, "eye/target_gaze", self._on_target_gaze, 10)
-        self.create_subscription(QuaternionStamped, "eye/orientation", self._on_orientation, 10)
-        self.create_subscription(JointState, "eye/motor_states", self._on_motor_states, 10)
+        # Lockstep needs every state sample (reliable); in real time only the newest counts.
+        state_qos = 10 if self._lockstep else REAL_TIME_STATE_QOS
+        self.create_subscription(QuaternionStamped, "eye/orientation", self._on_orientation, state_qos)
+        self.create_subscription(JointState, "eye/motor_states", self._on_motor_states, state_qos)
         self.create_timer(1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info("saccade_planner ready: targets on eye/target and eye/target_gaze")
 
     # -- parameters -------------------------------------------------------------------------------
-    def _declare(self, name, default, description, ranges=None):
-        descriptor = ParameterDescriptor(description=description)
-        if ranges:
-            descriptor.floating_point_range = ranges
-        self.declare_parameter(name, default, descriptor)
+    def _declare_parameters(self) -> None:
+        defaults = PlannerConfig()
+        weights = CostWeights()
+        declare(self, "torsion_mode", "listing", "target torsion for eye/target_gaze: 'listing' or 'free'")
+        declare(self, "primary_horizontal_rad", 0.0, "primary direction, Fick horizontal (+ left), rad", (-0.5, 0.5))
+        declare(self, "primary_vertical_rad", 0.0, "primary direction, Fick vertical (+ up), rad", (-0.5, 0.5))
+        declare(self, "velocity_plane_gain", -1.0, "velocity-plane gain g in [0, 1] (0.5 = half-angle rule); "
+                "-1 = plain Listing's law", (-1.0, 1.0))
+        for name, (field_name, description) in _WEIGHTS.items():
+            declare(self, name, float(getattr(weights, field_name)), description, (0.0, 1e12))
+        declare(self, "knot_period_s", defaults.knot_period_s, "command knot spacing, s", (0.001, 0.05))
+        declare(self, "max_duration_s", defaults.max_duration_s, "longest saccade considered, s", (0.02, 5.0))
+        declare(self, "tension_margin_n", defaults.tension_margin_n, "planned margin above the minimum tension, N",
+                (0.0, 10.0))
+        declare(self, "speed_fraction", defaults.speed_fraction, "planned command speed / XM430 no-load speed",
+                (0.05, 1.0))
+        declare(self, "solver", defaults.solver, f"QP solver: one of {', '.join(SOLVERS)}")
+        declare(self, "start_delay_s", 0.0, "trajectory start = now + this (0: start on arrival), s; in lockstep "
+                f"the target's stamp + this, at least {LOCKSTEP_START_DELAY_S} s", (0.0, 1.0))
+        declare(self, "lockstep", False, "plan from the state at each target's stamp, and start the plan at a "
+                "stamped time (the sim graph's lockstep); fixed at start", read_only=True)
+        declare(self, "pulleys", "none", f"rectus cable routing of the plant model: one of {', '.join(PULLEY_MODELS)} "
+                "(fixed at start; set it as the plant's)", read_only=True)
 
     def _param(self, name):
         return self.get_parameter(name).value
@@ -190,7 +188,8 @@ class SaccadePlannerNode(Node):
     # -- inputs -----------------------------------------------------------------------------------
     def _bad(self, topic: str, why: str) -> None:
         self.counts["bad_input"] += 1
-        self.get_logger().warning(f"dropped {topic}: {why} ({self.counts['bad_input']} bad messages so far)")
+        self.get_logger().warning(f"dropped {topic}: {why} ({self.counts['bad_input']} bad messages so far)",
+                                  throttle_duration_sec=BAD_INPUT_LOG_PERIOD_S)
 
     def _on_orientation(self, msg: QuaternionStamped) -> None:
         q = msg.quaternion
@@ -217,9 +216,9 @@ class SaccadePlannerNode(Node):
         if not np.all(np.isfinite(positions)):
             self._bad("eye/motor_states", "non-finite position")
             return
-        self._motor_positions = positions
+        self._spindle_rad = positions
         if self._lockstep:
-            self._motor_history.append((Time.from_msg(msg.header.stamp).nanoseconds, positions))
+            self._spindle_history.append((Time.from_msg(msg.header.stamp).nanoseconds, positions))
             self._serve_pending()
 
     @staticmethod
@@ -254,116 +253,80 @@ class SaccadePlannerNode(Node):
         """Plan now from the latest state, or, in lockstep, from the state at the target's stamp."""
         stamp_ns = Time.from_msg(stamp).nanoseconds
         if not (self._lockstep and stamp_ns):
-            self._plan(make_plan, self._orientation, self._motor_positions, None)
+            self._plan(make_plan, self._orientation, self._spindle_rad, None)
             return
         self._pending.append((stamp_ns, make_plan))
         self._serve_pending()
 
     def _serve_pending(self) -> None:
         """Plan the waiting targets whose stamp the eye state has reached."""
-        while self._pending and self._orientations and self._motor_history \
-                and self._orientations[-1][0] >= self._pending[0][0] and self._motor_history[-1][0] >= self._pending[0][0]:
+        while self._pending and self._orientations and self._spindle_history \
+                and self._orientations[-1][0] >= self._pending[0][0] \
+                and self._spindle_history[-1][0] >= self._pending[0][0]:
             stamp_ns, make_plan = self._pending.popleft()
             at = lambda history: next((value for t, value in reversed(history) if t <= stamp_ns), None)
-            self._plan(make_plan, at(self._orientations), at(self._motor_history), stamp_ns)
+            self._plan(make_plan, at(self._orientations), at(self._spindle_history), stamp_ns)
 
-    def _plan(self, make_plan, start: tuple | None, motor_positions: np.ndarray | None,
-              stamp_ns: int | None) -> None:
-        """Plan from the orientation quaternion ``start`` (x, y, z, w; and the spindles at ``motor_positions``);
-        ``stamp_ns``: lockstep target time."""
+    def _plan(self, make_plan, start: tuple | None, spindle_rad: np.ndarray | None, stamp_ns: int | None) -> None:
+        """Plan from the orientation quaternion ``start`` (x, y, z, w) and the spindles at ``spindle_rad``
+        (rad, or None if unknown); ``stamp_ns``: lockstep target time."""
         if start is None:
             self.counts["refused"] += 1
             detail = "no eye orientation received yet on eye/orientation"
             self.get_logger().warning(f"target refused: {detail}")
             self._publish_status(None, detail, reason="invalid_start")
             return
-        start = Rotation.from_quat(start)
-        start_eq = None
-        if self._last_target is not None and (self._last_target.rotation.inv() * start).magnitude() < _SAME_ORIENTATION_RAD:
-            start_eq = self._last_target
-            start = start_eq.rotation
-        plan: SaccadePlan = make_plan(start, start_eq)
-        if plan.accepted:
-            message = self._trajectory(plan, motor_positions, stamp_ns)
-            if message is None:
-                return
-            self._trajectory_pub.publish(message)
-            self._last_target = self._plant.equilibrium(plan.target)
-            self.counts["accepted"] += 1
-        else:
+        plan: SaccadePlan = make_plan(*self._planner.resting_start(Rotation.from_quat(start), self._last_target))
+        if not plan.accepted:
             self.counts["refused"] += 1
             self.get_logger().warning(f"target refused ({plan.reason}): {plan.detail}")
+            self._publish_status(plan)
+            return
+        try:
+            times, commands = self._planner.trajectory(plan, spindle_rad)
+        except UnsafeTrajectory as error:
+            self.counts["refused"] += 1
+            self.get_logger().error(str(error))
+            self._publish_status(None, str(error), reason="unsafe_command")
+            return
+        self._trajectory_pub.publish(joint_trajectory(MUSCLES, times, commands, self._plan_start(stamp_ns)))
+        self._last_target = self._plant.equilibrium(plan.target)
+        self.counts["accepted"] += 1
         self._publish_status(plan)
 
-    def _trajectory(self, plan: SaccadePlan, motor_positions: np.ndarray | None,
-                    stamp_ns: int | None) -> JointTrajectory | None:
-        times, commands = plan.knot_times_s, plan.knot_commands_rad
-        limits = self._planner.limits
-        if motor_positions is not None:
-            jump = np.abs(commands[0] - motor_positions)
-            transfer = float(np.max(jump / limits.speed_max_rad_s))
-            if transfer > 1e-3:
-                period = self._planner.config.knot_period_s
-                transfer = period * math.ceil(transfer / period)
-                times = np.concatenate([[0.0], times + transfer])
-                commands = np.vstack([motor_positions, commands])
-        hardware = self._planner.hardware_limits
-        violation = hardware.command_violation(times, commands)
-        if violation > 0.0 or not np.all(np.isfinite(commands)):
-            self.counts["refused"] += 1
-            detail = f"trajectory would exceed the motor limits by {violation:.3g}; not sent"
-            self.get_logger().error(detail)
-            self._publish_status(None, detail, reason="unsafe_command")
-            return None
-        message = JointTrajectory()
-        message.header.frame_id = HEAD_FRAME
+    def _plan_start(self, stamp_ns: int | None):
+        """The trajectory's start stamp: lockstep, the target's time plus the start delay; else now plus
+        ``start_delay_s``, or None (start on arrival) without one."""
         delay = float(self._param("start_delay_s"))
         if stamp_ns is not None:
-            message.header.stamp = (Time(nanoseconds=stamp_ns, clock_type=ClockType.ROS_TIME)
-                                    + Duration(seconds=max(delay, LOCKSTEP_START_DELAY_S))).to_msg()
-        elif delay > 0.0:
-            message.header.stamp = (self.get_clock().now() + Duration(seconds=delay)).to_msg()
-        message.joint_names = list(MUSCLES)
-        for t, q in zip(times, commands):
-            point = JointTrajectoryPoint()
-            point.positions = [float(v) for v in q]
-            seconds = int(math.floor(t))
-            point.time_from_start.sec = seconds
-            point.time_from_start.nanosec = int(round((t - seconds) * 1e9))
-            message.points.append(point)
-        return message
+            return (Time(nanoseconds=stamp_ns, clock_type=ClockType.ROS_TIME)
+                    + Duration(seconds=max(delay, LOCKSTEP_START_DELAY_S))).to_msg()
+        if delay > 0.0:
+            return (self.get_clock().now() + Duration(seconds=delay)).to_msg()
+        return None
 
     def _publish_status(self, plan: SaccadePlan | None, detail: str = "", reason: str = "invalid_target") -> None:
-        status = DiagnosticStatus()
-        status.name = "saccade_planner"
-        status.hardware_id = "eye"
         if plan is not None and plan.accepted:
-            status.level = DiagnosticStatus.OK
-            status.message = "accepted"
             values = {"accepted": "true", "reason": "", "detail": "",
                       "predicted_duration_ms": f"{1e3 * plan.duration_s:.1f}",
                       "plan_time_ms": f"{1e3 * plan.plan_time_s:.2f}",
                       "predicted_min_tension_n": f"{float(np.min(plan.predicted_tensions_n[1:])):.3f}"}
             values.update({f"cost_{k}": f"{v:.6g}" for k, v in plan.costs.items()})
+            status = diagnostics.status("saccade_planner", "eye", OK, "accepted", values)
         else:
             reason = plan.reason if plan is not None else reason
-            status.level = DiagnosticStatus.WARN
-            status.message = f"refused: {reason}"
             values = {"accepted": "false", "reason": reason, "detail": plan.detail if plan is not None else detail,
                       "predicted_duration_ms": "nan",
                       "plan_time_ms": f"{1e3 * plan.plan_time_s:.2f}" if plan is not None else "0"}
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+            status = diagnostics.status("saccade_planner", "eye", WARN, f"refused: {reason}", values)
         self._status_pub.publish(status)
 
     def _publish_diagnostics(self) -> None:
-        array = DiagnosticArray()
-        array.header.stamp = self.get_clock().now().to_msg()
         ready = self._orientation is not None
-        status = DiagnosticStatus(name="saccade_planner: counts", hardware_id="eye",
-                                  level=DiagnosticStatus.OK if ready else DiagnosticStatus.WARN,
-                                  message="ready" if ready else "waiting for the eye state on eye/orientation")
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in self.counts.items()]
-        array.status = [status]
+        status = diagnostics.status("saccade_planner: counts", "eye", OK if ready else WARN,
+                                    "ready" if ready else "waiting for the eye state on eye/orientation", self.counts)
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics_pub.publish(array)
 
 

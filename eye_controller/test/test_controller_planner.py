@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from eye_controller.execution import NonlinearPlant
 from eye_controller.optimal_control import scan_durations, search_duration
-from eye_controller.planner import REFUSAL_REASONS, PlannerConfig, SaccadePlanner
+from eye_controller.planner import (REFUSAL_REASONS, SAME_ORIENTATION_RAD, PlannerConfig, SaccadePlanner,
+                                    UnsafeTrajectory)
 from eye_controller.plant_models import PlantModels
 from eye_controller.statistics import SaccadeRun
 from eye_controller.targets import TorsionRule, direction_from_angles
@@ -38,6 +40,40 @@ def test_plan_ends_on_the_exact_equilibrium_command(planner, plant):
     # The held goal keeps the loaded spindle at the statics angle: servo gain × error = r_s × tension.
     np.testing.assert_allclose(plant.servo_gain_n_m_per_rad * (target_eq.command - target_eq.spindle_rad),
                                plant.model.spindle_radius_m * target_eq.tensions_n, rtol=1e-12)
+
+
+def test_the_trajectory_starts_with_a_speed_limited_transfer_from_the_measured_spindles(planner, plant):
+    start = listing(0, 0)
+    plan = planner.plan(listing(15, 5), start, plant.equilibrium(start))
+    assert plan.accepted, plan.detail
+    # At the first command already: the plan's own knots.
+    times, commands = planner.trajectory(plan, plan.knot_commands_rad[0])
+    np.testing.assert_array_equal(times, plan.knot_times_s)
+    np.testing.assert_array_equal(commands, plan.knot_commands_rad)
+    # 0.2 rad away: a first leg at no more than the planned speed, whole knot periods long, then the plan.
+    away = plan.knot_commands_rad[0] + np.array([0.2, -0.1, 0.0, 0.05, 0.0, 0.0])
+    times, commands = planner.trajectory(plan, away)
+    period = planner.config.knot_period_s
+    np.testing.assert_array_equal(commands[0], away)
+    np.testing.assert_array_equal(commands[1:], plan.knot_commands_rad)
+    assert times[1] == pytest.approx(period * np.ceil(0.2 / planner.limits.speed_max_rad_s[0] / period))
+    np.testing.assert_allclose(times[1:] - times[1], plan.knot_times_s, atol=1e-12)
+    assert np.all(np.abs(commands[1] - commands[0]) / times[1] <= planner.limits.speed_max_rad_s + 1e-12)
+    assert planner.hardware_limits.command_violation(times, commands) == 0.0
+    # Spindles beyond the position limits: nothing is sent.
+    with pytest.raises(UnsafeTrajectory, match="exceed the motor limits"):
+        planner.trajectory(plan, np.full(6, plant.motor_limits.position_max_rad[0] + 0.1))
+
+
+def test_a_start_near_the_last_target_is_planned_from_its_exact_equilibrium(planner, plant):
+    last = plant.equilibrium(listing(10, -5))
+    nearby = last.rotation * Rotation.from_rotvec([0.0, 0.5 * SAME_ORIENTATION_RAD, 0.0])
+    start, equilibrium = planner.resting_start(nearby, last)
+    assert equilibrium is last and start is last.rotation
+    farther = last.rotation * Rotation.from_rotvec([0.0, 2.0 * SAME_ORIENTATION_RAD, 0.0])
+    start, equilibrium = planner.resting_start(farther, last)
+    assert equilibrium is None and start is farther
+    assert planner.resting_start(nearby, None) == (nearby, None)
 
 
 @pytest.mark.slow

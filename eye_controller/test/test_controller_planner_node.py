@@ -114,6 +114,16 @@ def test_planner_node_plans_refuses_and_keeps_running(ros_run, probe, wait_for):
     refused = values(probe.statuses[1])
     assert refused["accepted"] == "false" and refused["reason"] == "invalid_target" and "finite" in refused["detail"]
 
+    # A burst of bad targets: every one is refused and counted, but the log says so about once a second.
+    logged = node.output().count("dropped eye/target:")
+    for _ in range(8):
+        probe.target_pub.publish(quaternion_msg([math.nan, 0.0, 0.0, 1.0]))
+        time.sleep(0.02)
+    wait_for(lambda: len(probe.statuses) >= 10, TIMEOUT_S, "the refusals of a burst of NaN targets")
+    assert all(values(s)["reason"] == "invalid_target" for s in probe.statuses[2:10])
+    assert logged >= 1 and node.output().count("dropped eye/target:") - logged <= 2   # the first NaN's line, then few
+    del probe.statuses[2:10]
+
     # Outside the workspace: refused with the statics' reason, and no trajectory.
     probe.gaze_pub.publish(gaze_msg([math.cos(0.6) * math.cos(0.7), math.cos(0.6) * math.sin(0.7), -math.sin(0.6)]))
     wait_for(lambda: len(probe.statuses) >= 3, TIMEOUT_S, "the refusal of an unreachable target")
