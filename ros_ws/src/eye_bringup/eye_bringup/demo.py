@@ -21,6 +21,9 @@ to a rosbag2 bag by the graph's ``recorder`` and analysed by :mod:`eye_bringup.a
    the eye rests for :data:`REST_S` and the torsion measured from the camera is set against
    the plant's truth.
 
+The programmes themselves (the walk's targets, the closed motor path, Nori's paths) are pure
+functions: :func:`eye_controller.targets.saccade_walk` and :mod:`eye_bringup.demo_programmes`.
+
 Both graphs run in lockstep (:mod:`eye_plant_sim.lockstep`): the demo's conductor is a gate of
 the plant, so the figures are those of simulated time on any machine, however slow or loaded;
 ``--real-time`` runs them on the host's clock instead, and the analysis then says whether any
@@ -58,19 +61,20 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
 from tqdm import tqdm
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import JointTrajectory
 
+from eye_bringup.demo_programmes import closed_loop_knots, nori_cycle_knots
 from eye_bringup.graph import GraphRunner, Profile, load_profile
 from eye_bringup.recorder_node import DEFAULT_EXCLUDE
 from eye_bringup.ros_interop import DDS_MATCH_SETTLE_S
 from eye_controller.execution import SETTLE_S as BATCH_SETTLE_S
 from eye_controller.plant_models import PlantModels
 from eye_controller.saccade_planner_node import LOCKSTEP_START_DELAY_S
-from eye_controller.targets import TorsionRule, direction_from_angles, saccade_walk
+from eye_controller.targets import TorsionRule, saccade_walk
 from eye_description.description import load_description
 from eye_description.frames import HEAD_FRAME, MUSCLES, torsion_from_listing
+from eye_description.messages import joint_trajectory
 from eye_description.node_main import make_executor
-from eye_plant_sim.nori import CYCLIC_PATH, INVERSE_PATH
 
 #: Rest after each saccade's predicted end before the next target, s: ``eye-plan batch``'s, so that
 #: both read the final orientation as long after the plan's end.
@@ -96,59 +100,6 @@ CHUNK_S = 0.02
 WALL_TIMEOUT_S = 120.0
 #: Lockstep: wall seconds between two sends of the same release while the conductor waits.
 RELEASE_RESEND_S = 0.5
-
-
-# -- the experiments (pure: no ROS) ------------------------------------------------------------------
-
-def closed_loop_knots(models: PlantModels, loop_deg: float, speed_rad_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """One closed motor path through the commands of the gazes (±loop, ±loop): times (s) and positions (rad).
-
-    Starts and ends at the primary position's command; legs are straight lines in motor space at
-    ``speed_rad_s`` on the motor that moves most.
-    """
-    corners = [(0.0, 0.0), (loop_deg, loop_deg), (-loop_deg, loop_deg), (-loop_deg, -loop_deg),
-               (loop_deg, -loop_deg), (0.0, 0.0)]
-    listing = TorsionRule()
-    commands = []
-    for horizontal, vertical in corners:
-        equilibrium = models.equilibrium(listing.target(direction_from_angles(math.radians(horizontal),
-                                                                               math.radians(vertical))))
-        if not equilibrium.feasible:
-            raise RuntimeError(f"gaze ({horizontal}, {vertical}) deg has no no-slack equilibrium: {equilibrium.reason}")
-        commands.append(equilibrium.command)
-    commands = np.array(commands)
-    legs = np.max(np.abs(np.diff(commands, axis=0)), axis=1) / speed_rad_s
-    return np.concatenate([[0.0], np.cumsum(legs)]), commands
-
-
-def nori_cycle_knots(amplitude_rad: float, inverse: bool, phase_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Motor knots of one position path of paper 000 from θ = 0 back to θ = 0: times (s), positions (rad, (5, 2)).
-
-    Each phase moves one motor to θ̄ or back to 0 at constant speed: the cyclic path (34), from the
-    velocities of (30–31), is θ1 → θ̄, θ2 → θ̄, θ1 → 0, θ2 → 0; the inverse path (35), from (32–33),
-    starts with θ2.
-    """
-    positions = [np.zeros(2)]
-    for motor, sign in (INVERSE_PATH if inverse else CYCLIC_PATH):
-        step = positions[-1].copy()
-        step[motor] = amplitude_rad if sign > 0 else 0.0
-        positions.append(step)
-    return phase_s * np.arange(len(positions)), np.array(positions)
-
-
-def trajectory_message(joint_names, times_s: np.ndarray, positions: np.ndarray,
-                       start: TimeMessage | None = None) -> JointTrajectory:
-    """A JointTrajectory starting at ``start`` (default: on arrival, stamp zero), positions in rad."""
-    message = JointTrajectory(joint_names=list(joint_names))
-    message.header.frame_id = HEAD_FRAME
-    if start is not None:
-        message.header.stamp = start
-    for t, q in zip(times_s, positions):
-        point = JointTrajectoryPoint(positions=[float(v) for v in q])
-        point.time_from_start.sec = int(math.floor(t))
-        point.time_from_start.nanosec = int(round((t - math.floor(t)) * 1e9))
-        message.points.append(point)
-    return message
 
 
 # -- the conductor: the demo's own node in the graph ------------------------------------------------------
@@ -497,7 +448,7 @@ def run_six_cable(options: DemoOptions, log: Callable[[str], None]) -> dict:
             conductor.spin_until(conductor.settled, 30.0, "the eye to settle at primary position")
             start = _rotation(conductor.truth)
             for _ in range(options.loop_cycles):
-                conductor.trajectories.publish(trajectory_message(MUSCLES, loop_times, loop_commands,
+                conductor.trajectories.publish(joint_trajectory(MUSCLES, loop_times, loop_commands,
                                                                   conductor.command_start()))
                 conductor.spin_for(loop_times[-1])
                 conductor.wait_motors_at(loop_commands[-1], "the end of a closed motor path")
@@ -540,7 +491,7 @@ def run_nori(options: DemoOptions, log: Callable[[str], None]) -> dict:
                 for index in range(options.cycles + options.inverse_cycles):
                     times, positions = nori_cycle_knots(math.radians(options.amplitude_deg),
                                                         index >= options.cycles, options.phase_s)
-                    conductor.trajectories.publish(trajectory_message(NORI_JOINTS, times, positions,
+                    conductor.trajectories.publish(joint_trajectory(NORI_JOINTS, times, positions,
                                                                       conductor.command_start()))
                     conductor.spin_for(times[-1])
                     conductor.wait_motors_at(positions[-1], "the end of a cycle")
