@@ -34,6 +34,7 @@ from eye_controller.plant_models import PlantModels
 from eye_controller.qp import SOLVERS
 from eye_controller.statistics import SaccadeRun, batch_statistics
 from eye_controller.targets import TorsionRule, direction_from_angles, random_saccades, saccade_walk
+from eye_description.cli_output import print_result
 from eye_description.description import PULLEY_MODELS, load_description, with_pulleys
 from eye_description.frames import MUSCLES, as_gaze_angles, gaze_direction, torsion_from_listing
 
@@ -138,7 +139,7 @@ def walk_saccades(planner: SaccadePlanner, count: int, min_amp_deg: float, max_a
 
 
 def _progress(iterable, total, desc):
-    return tqdm(iterable, total=total, desc=desc, unit="saccade", file=sys.stderr, disable=not sys.stderr.isatty())
+    return tqdm(iterable, total=total, desc=desc, unit="saccade", file=sys.stderr, disable=None)
 
 
 def batch(args) -> dict:
@@ -346,11 +347,7 @@ def main(argv=None) -> int:
         if args.to_gaze is None:
             parser.error("give --to-gaze H V (degrees), or a subcommand: batch, series, bench")
         result = single(args)
-    if args.json:
-        print(json.dumps(result))
-    else:
-        for key, value in result.items():
-            print(f"{key}: {value}")
+    print_result(result, args.json)
     return 0
 
 

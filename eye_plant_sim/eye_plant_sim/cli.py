@@ -25,7 +25,6 @@ exactly one JSON object on stdout):
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -33,6 +32,7 @@ import time
 
 import numpy as np
 
+from eye_description.cli_output import print_error, print_result
 from eye_description.description import PULLEY_MODELS, load_description, with_pulleys
 
 from . import so3
@@ -163,13 +163,6 @@ def cmd_bench(args) -> dict:
             "integrator": "rkmk4", "cpu_count": os.cpu_count(), "load_average_1min": os.getloadavg()[0]}
 
 
-def _print_human(result: dict) -> None:
-    for key, value in result.items():
-        if isinstance(value, list) and len(value) > 12:
-            continue
-        print(f"{key}: {value}")
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="eye-sim", description=__doc__.split("\n\n")[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -232,15 +225,9 @@ def main(argv=None) -> int:
     try:
         result = args.function(args)
     except (ValueError, RuntimeError) as error:
-        if args.json:
-            print(json.dumps({"error": str(error)}))
-        else:
-            print(f"eye-sim: {error}", file=sys.stderr)
+        print_error("eye-sim", error, args.json)
         return 2
-    if args.json:
-        print(json.dumps(result))
-    else:
-        _print_human(result)
+    print_result(result, args.json, max_list_length=12)
     return 0
 
 

@@ -200,7 +200,8 @@ def workspace_map(model: EyeModel, horizontal_rad, vertical_rad, torsion_rad=(0.
                   progress: bool | None = None) -> WorkspaceMap:
     """Solve the equilibrium on every grid point (:func:`orientation_from_angles`), with a tqdm bar.
 
-    The bar goes to stderr, and only when stderr is a terminal unless ``progress`` says otherwise.
+    The bar goes to stderr, and only when stderr is a terminal (tqdm's ``disable=None``) unless
+    ``progress`` says otherwise.
     """
     from tqdm import tqdm
 
@@ -208,9 +209,10 @@ def workspace_map(model: EyeModel, horizontal_rad, vertical_rad, torsion_rad=(0.
     feasible = np.zeros((h.size, v.size, t.size), dtype=bool)
     min_tension = np.full(feasible.shape, np.nan)
     reasons: dict[str, int] = {}
-    show = sys.stderr.isatty() if progress is None else progress
     grid = [(i, j, k) for i in range(h.size) for j in range(v.size) for k in range(t.size)]
-    for i, j, k in tqdm(grid, desc="workspace", unit="orientation", disable=not show, file=sys.stderr):
+    bar = tqdm(grid, desc="workspace", unit="orientation", file=sys.stderr,
+               disable=None if progress is None else not progress)
+    for i, j, k in bar:
         result = solve_equilibrium(model, orientation_from_angles(h[i], v[j], t[k]))
         feasible[i, j, k] = result.feasible
         if result.feasible:

@@ -31,6 +31,9 @@ import time
 
 import cv2
 import numpy as np
+from tqdm import tqdm
+
+from eye_description.cli_output import print_error, print_result
 
 from .images import ImageError, read_grey
 from .line import LineDetector, lsd_line_angle, painted_line_detector, torsion_from_line_angles
@@ -173,18 +176,9 @@ def _bench_main(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     if args.frames < 2:
         parser.error("--frames must be at least 2")
-    bar = None
-    if sys.stderr.isatty():
-        from tqdm import tqdm
-        bar = tqdm(total=args.frames, desc="rendering", file=sys.stderr)
-    result = benchmark(args.frames, args.seed, progress=None if bar is None else (lambda: bar.update(1)))
-    if bar is not None:
-        bar.close()
-    if args.json:
-        print(json.dumps(result))
-    else:
-        for key, value in result.items():
-            print(f"{key}: {value}")
+    with tqdm(total=args.frames, desc="rendering", file=sys.stderr, disable=None) as bar:
+        result = benchmark(args.frames, args.seed, progress=lambda: bar.update(1))
+    print_result(result, args.json)
     return 0
 
 
@@ -223,10 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         report = measure_images(args.images, detector, args.reference, reference_angle)
     except ImageError as error:
-        if args.json:
-            print(json.dumps({"error": str(error)}))
-        else:
-            print(f"eye-torsion: {error}", file=sys.stderr)
+        print_error("eye-torsion", error, args.json)
         return 2
     if args.json:
         print(json.dumps(report))
