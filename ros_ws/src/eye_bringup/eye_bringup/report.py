@@ -1,7 +1,8 @@
 """Writes an analysis :class:`~eye_bringup.analysis.Report` as ``report.json``, PNG figures and ``report.html``.
 
-Figures use matplotlib's Agg backend (no display needed). Only sections with
-data get a figure; absent sections appear in the HTML with their reason.
+Figures are built as :class:`matplotlib.figure.Figure` objects and saved directly (no pyplot,
+no global backend, no display needed). Only sections with data get a figure; absent sections
+appear in the HTML with their reason.
 """
 
 from __future__ import annotations
@@ -10,17 +11,25 @@ import html
 import json
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
-import numpy as np  # noqa: E402
+from eye_bringup.analysis import HUMAN_REFERENCE, Report, summary_lines
 
-from eye_bringup.analysis import HUMAN_REFERENCE, Report, summary_lines  # noqa: E402
+
+def _figure(figsize: tuple[float, float], columns: int = 1):
+    """A figure of ``figsize`` inches with ``columns`` axes side by side: ``(figure, axes)``."""
+    figure = Figure(figsize=figsize)
+    return figure, figure.subplots(1, columns)
+
+
+def _save(figure: Figure, path: Path) -> None:
+    figure.tight_layout()
+    figure.savefig(path, dpi=100)
 
 
 def _speed_figure(path: Path, times, speed, saccades) -> None:
-    fig, ax = plt.subplots(figsize=(9, 3))
+    fig, ax = _figure((9, 3))
     t0 = times[0]
     ax.plot(times - t0, np.rad2deg(speed), lw=0.8, color="k")
     for s in saccades:
@@ -28,16 +37,14 @@ def _speed_figure(path: Path, times, speed, saccades) -> None:
     ax.set_xlabel("time (s)")
     ax.set_ylabel("angular speed (deg/s)")
     ax.set_title(f"eye speed and {len(saccades)} detected saccades (shaded)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _main_sequence_figure(path: Path, amplitude, duration, peak, duration_fit, velocity_fit) -> None:
     a_deg = np.rad2deg(amplitude)
     grid = np.linspace(0.0, max(60.0, a_deg.max() * 1.1), 200)
     grid_rad = np.deg2rad(grid)
-    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4))
+    fig, (left, right) = _figure((10, 4), 2)
     left.plot(a_deg, 1e3 * duration, "o", ms=4, label="robot")
     left.plot(grid, 1e3 * duration_fit.predict(grid_rad), "-", label=f"fit (R² {duration_fit.r2:.3f})")
     low = HUMAN_REFERENCE["duration_ms_per_deg"][0] * grid + HUMAN_REFERENCE["duration_intercept_ms"][0]
@@ -58,13 +65,11 @@ def _main_sequence_figure(path: Path, amplitude, duration, peak, duration_fit, v
     right.set_ylabel("peak velocity (deg/s)")
     right.legend(fontsize=8)
     fig.suptitle("main sequence")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _listing_figure(path: Path, ends, trajectory, fit) -> None:
-    fig, (front, side) = plt.subplots(1, 2, figsize=(10, 4))
+    fig, (front, side) = _figure((10, 4), 2)
     ends_deg, traj_deg = np.rad2deg(ends), np.rad2deg(trajectory)
     front.plot(traj_deg[:, 1], traj_deg[:, 2], ".", ms=1, color="0.6", label="in flight")
     front.plot(ends_deg[:, 1], ends_deg[:, 2], "o", ms=3, label="saccade ends")
@@ -81,13 +86,11 @@ def _listing_figure(path: Path, ends, trajectory, fit) -> None:
     side.set_xlabel("rotation vector z (deg)")
     side.set_ylabel("distance from plane (deg)")
     side.set_title(f"side view: SD {np.rad2deg(fit.sd_rad):.3f}°")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _torsion_figure(path: Path, t_truth, truth, estimates, cycles) -> None:
-    fig, ax = plt.subplots(figsize=(9, 3.5))
+    fig, ax = _figure((9, 3.5))
     t0 = t_truth[0]
     ax.plot(t_truth - t0, np.rad2deg(truth), lw=1.0, label="plant truth")
     for topic, times, torsion in estimates:  # relative estimates shifted onto the truth's reference
@@ -98,13 +101,11 @@ def _torsion_figure(path: Path, t_truth, truth, estimates, cycles) -> None:
     ax.set_ylabel("torsion (deg)")
     ax.set_title(f"torsion; {len(cycles)} motor cycles (vertical lines)")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _tension_figure(path: Path, times, names, tension, minimum) -> None:
-    fig, ax = plt.subplots(figsize=(9, 3.5))
+    fig, ax = _figure((9, 3.5))
     for i, name in enumerate(names):
         ax.plot(times - times[0], tension[:, i], lw=0.8, label=name)
     ax.axhline(minimum, color="r", ls="--", lw=1.0, label=f"minimum {minimum:g} N")
@@ -114,50 +115,40 @@ def _tension_figure(path: Path, times, names, tension, minimum) -> None:
     ax.set_xlabel("time (s)")
     ax.set_ylabel("cable tension (N)")
     ax.legend(fontsize=7, ncol=4)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _error_figure(path: Path, times, errors, labels, ylabel, title) -> None:
-    fig, ax = plt.subplots(figsize=(9, 3))
+    fig, ax = _figure((9, 3))
     for i, label in enumerate(labels):
         ax.plot(times - times[0], np.rad2deg(errors[:, i]), lw=0.8, label=label)
     ax.set_xlabel("time (s)")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.legend(fontsize=7, ncol=6)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _save(fig, path)
+
+
+def _tracking_figure(path: Path, times, names, errors) -> None:
+    _error_figure(path, times, errors, names, "position error (deg)", "motor command tracking")
+
+
+def _twin_figure(path: Path, times, error) -> None:
+    _error_figure(path, times, error[:, None], ["twin − measured"], "angle (deg)", "twin prediction error")
+
+
+#: The figure of each plot in :attr:`Report.plots`, drawn into ``<name>.png``.
+_FIGURES = {"speed": _speed_figure, "main_sequence": _main_sequence_figure, "listing": _listing_figure,
+            "torsion": _torsion_figure, "tension": _tension_figure, "tracking": _tracking_figure,
+            "twin": _twin_figure}
 
 
 def _figures(report: Report, out: Path) -> dict[str, str]:
     written = {}
-    plots = report.plots
-    if "speed" in plots:
-        written["speed"] = "speed.png"
-        _speed_figure(out / "speed.png", *plots["speed"])
-    if "main_sequence" in plots:
-        written["main_sequence"] = "main_sequence.png"
-        _main_sequence_figure(out / "main_sequence.png", *plots["main_sequence"])
-    if "listing" in plots:
-        written["listing"] = "listing.png"
-        _listing_figure(out / "listing.png", *plots["listing"])
-    if "torsion" in plots:
-        written["torsion"] = "torsion.png"
-        _torsion_figure(out / "torsion.png", *plots["torsion"])
-    if "tension" in plots:
-        written["tension"] = "tension.png"
-        _tension_figure(out / "tension.png", *plots["tension"])
-    if "tracking" in plots:
-        written["tracking"] = "tracking.png"
-        t, names, errors = plots["tracking"]
-        _error_figure(out / "tracking.png", t, errors, names, "position error (deg)", "motor command tracking")
-    if "twin" in plots:
-        written["twin"] = "twin.png"
-        t, error = plots["twin"]
-        _error_figure(out / "twin.png", t, error[:, None], ["twin − measured"], "angle (deg)", "twin prediction error")
+    for name, draw in _FIGURES.items():
+        if name in report.plots:
+            written[name] = f"{name}.png"
+            draw(out / written[name], *report.plots[name])
     return written
 
 
