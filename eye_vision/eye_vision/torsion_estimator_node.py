@@ -1,5 +1,8 @@
 """ROS 2 node ``torsion_estimator``: the eye's torsion and orientation from the eye camera's images.
 
+A thin shell over :class:`eye_vision.estimator.EyeCameraEstimator`, which validates the camera
+info and fuses the line and the markers; the node translates messages, parameters and counts.
+
 Subscribes (sensor-data QoS, keep-last 1, so only the newest frame is ever processed; remap them to
 plug in a real camera driver):
 
@@ -45,10 +48,9 @@ from __future__ import annotations
 import math
 import time
 
-import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -58,23 +60,20 @@ from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_srvs.srv import Trigger
 
+from eye_description import diagnostics
 from eye_description.camera import load_camera_and_panel
 from eye_description.diagnostics import RateLog, declare_rate_thresholds
 from eye_description.frames import HEAD_FRAME
 from eye_description.node_main import spin_node
+from eye_description.parameters import declare
 from eye_description.rate_monitor import OK, WARN, RateMonitor
 
+from .estimator import CameraInfoError, EyeCameraEstimator, FrameEstimate
 from .images import ImageError, grey_from_buffer
-from .line import LineTorsion, painted_line_detector
-from .markers import MarkerOrientation
 from .overlay import draw_overlay
 
-_DISTORTION_MODELS = ("plumb_bob", "rational_polynomial")
-
-
-def _float_parameter(description: str, low: float, high: float) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description,
-                               floating_point_range=[FloatingPointRange(from_value=low, to_value=high)])
+#: Shortest interval between two log lines about one rejection reason, s (every rejection is counted).
+REJECTION_LOG_PERIOD_S = 1.0
 
 
 class TorsionEstimatorNode(Node):
@@ -82,32 +81,7 @@ class TorsionEstimatorNode(Node):
 
     def __init__(self):
         super().__init__("torsion_estimator")
-        self.declare_parameter("description_file", "", ParameterDescriptor(
-            description="camera and panel YAML (empty: eye_description's packaged eye_camera.yaml)", read_only=True))
-        self.declare_parameter("reference_from_first_frame", True, ParameterDescriptor(
-            description="alpha0 = the line angle of the first frame with a line (else line_reference_angle)"))
-        self.declare_parameter("line_reference_angle", 0.0, _float_parameter(
-            "alpha0 in rad, the line angle at zero torsion (used when reference_from_first_frame is false)",
-            -math.pi / 2, math.pi / 2))
-        self.declare_parameter("max_line_tilt", math.radians(35.0), _float_parameter(
-            "rad: only lines within this angle of the image's vertical are searched", 0.01, 1.5))
-        self.declare_parameter("hough_bin", math.radians(0.5), _float_parameter(
-            "rad: theta bin of the Hough accumulator", 0.0005, 0.0873))
-        self.declare_parameter("min_markers", 2, ParameterDescriptor(
-            description="fewest panel markers for an orientation estimate",
-            integer_range=[IntegerRange(from_value=1, to_value=100, step=1)]))
-        self.declare_parameter("fixed_centre", True, ParameterDescriptor(
-            description="refine the marker orientation with the eye's centre held at the head origin"))
-        self.declare_parameter("orientation_from_line", False, ParameterDescriptor(
-            description="without markers, publish the torsion-only orientation Rx(beta) from the line"))
-        self.declare_parameter("publish_debug_image", False, ParameterDescriptor(
-            description="publish eye/vision/debug_image with the measurements drawn on the frame"))
-        period = _float_parameter("s between /diagnostics messages", 0.1, 60.0)
-        period.read_only = True
-        self.declare_parameter("diagnostics_period", 1.0, period)
-        self.declare_parameter("lockstep", False, ParameterDescriptor(
-            description="subscribe frames reliably and report each one processed on eye/vision/frame_done (the sim "
-                        "graph's lockstep); fixed at start", read_only=True))
+        self._declare_parameters()
         self._lockstep = bool(self.get_parameter("lockstep").value)
         warn_fraction, error_fraction = declare_rate_thresholds(self)
 
@@ -117,9 +91,10 @@ class TorsionEstimatorNode(Node):
         self.rejections: dict[str, int] = {}
         self._last_logged: dict[str, float] = {}
         self.last_quality: dict[str, float] = {}
-        self._intrinsics = (self.camera.camera_matrix, self.camera.distortion, (self.camera.width, self.camera.height))
-        self._markers: MarkerOrientation | None = None
-        self._configure()
+        value = lambda name: self.get_parameter(name).value
+        self.estimator = EyeCameraEstimator(self.camera, self.panel, **self._estimator_settings(),
+                                            reference_angle=None if value("reference_from_first_frame")
+                                            else value("line_reference_angle"))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
 
@@ -144,27 +119,38 @@ class TorsionEstimatorNode(Node):
         if self._lockstep:
             self._ready_timer = self.create_timer(0.5, self._announce_ready, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"torsion_estimator: {len(self.panel.marker_ids)} panel markers, "
-                               f"line reference {'first frame' if self.line.reference_angle is None else self.line.reference_angle}")
+                               f"line reference {self._reference_text()}")
 
     # -- configuration ---------------------------------------------------------------------------------
-    def _configure(self, changed: set[str] | None = None) -> None:
-        """(Re)build the estimators from the parameters; keep a captured alpha0 unless its parameters changed."""
-        value = lambda name: self.get_parameter(name).value
-        detector = painted_line_detector(self.camera, self.panel, hough_bin=value("hough_bin"),
-                                         max_tilt=value("max_line_tilt"))
-        if changed is None or changed & {"reference_from_first_frame", "line_reference_angle"}:
-            reference = None if value("reference_from_first_frame") else value("line_reference_angle")
-            self.line = LineTorsion(detector, reference)
-        else:
-            self.line.detector = detector
-        self._build_markers()
+    def _declare_parameters(self) -> None:
+        declare(self, "description_file", "", "camera and panel YAML (empty: eye_description's packaged "
+                "eye_camera.yaml)", read_only=True)
+        declare(self, "reference_from_first_frame", True, "alpha0 = the line angle of the first frame with a line "
+                "(else line_reference_angle)")
+        declare(self, "line_reference_angle", 0.0, "alpha0 in rad, the line angle at zero torsion (used when "
+                "reference_from_first_frame is false)", (-math.pi / 2, math.pi / 2))
+        declare(self, "max_line_tilt", math.radians(35.0), "rad: only lines within this angle of the image's "
+                "vertical are searched", (0.01, 1.5))
+        declare(self, "hough_bin", math.radians(0.5), "rad: theta bin of the Hough accumulator", (0.0005, 0.0873))
+        declare(self, "min_markers", 2, "fewest panel markers for an orientation estimate", (1, 100))
+        declare(self, "fixed_centre", True, "refine the marker orientation with the eye's centre held at the head "
+                "origin")
+        declare(self, "orientation_from_line", False, "without markers, publish the torsion-only orientation "
+                "Rx(beta) from the line")
+        declare(self, "publish_debug_image", False, "publish eye/vision/debug_image with the measurements drawn on "
+                "the frame")
+        declare(self, "diagnostics_period", 1.0, "s between /diagnostics messages", (0.1, 60.0), read_only=True)
+        declare(self, "lockstep", False, "subscribe frames reliably and report each one processed on "
+                "eye/vision/frame_done (the sim graph's lockstep); fixed at start", read_only=True)
 
-    def _build_markers(self) -> None:
-        camera_matrix, distortion, _ = self._intrinsics
-        self._markers = MarkerOrientation(camera_matrix, distortion, self.panel, self.camera.R_eye_camera,
-                                          self.camera.t_eye_camera,
-                                          min_markers=self.get_parameter("min_markers").value,
-                                          fixed_centre=self.get_parameter("fixed_centre").value)
+    def _estimator_settings(self) -> dict:
+        value = lambda name: self.get_parameter(name).value
+        return dict(hough_bin=value("hough_bin"), max_tilt=value("max_line_tilt"), min_markers=value("min_markers"),
+                    fixed_centre=value("fixed_centre"), orientation_from_line=value("orientation_from_line"))
+
+    def _reference_text(self) -> str:
+        reference = self.estimator.line.reference_angle
+        return "first frame" if reference is None else f"{reference}"
 
     def _on_set_parameters(self, parameters) -> SetParametersResult:
         """Validate a runtime change (ranges are checked by rclpy from the descriptors)."""
@@ -174,37 +160,29 @@ class TorsionEstimatorNode(Node):
         return SetParametersResult(successful=True)
 
     def _on_parameters_set(self, parameters) -> None:
-        self._configure({parameter.name for parameter in parameters})
+        """Rebuild the estimator's settings; a captured alpha0 stays unless its parameters changed."""
+        self.estimator.configure(**self._estimator_settings())
+        if {parameter.name for parameter in parameters} & {"reference_from_first_frame", "line_reference_angle"}:
+            value = lambda name: self.get_parameter(name).value
+            self.estimator.set_reference(None if value("reference_from_first_frame") else value("line_reference_angle"))
 
     # -- callbacks -------------------------------------------------------------------------------------
     def _reject(self, reason: str, message: str) -> None:
         self.rejections[reason] = self.rejections.get(reason, 0) + 1
         now = time.monotonic()
-        if now - self._last_logged.get(reason, -math.inf) >= 1.0:
+        if now - self._last_logged.get(reason, -math.inf) >= REJECTION_LOG_PERIOD_S:
             self._last_logged[reason] = now
             self.get_logger().error(f"rejected frame ({reason}, {self.rejections[reason]} so far): {message}")
 
     def _on_camera_info(self, message: CameraInfo) -> None:
-        k = np.array(message.k, dtype=float).reshape(3, 3)
-        if not (np.all(np.isfinite(k)) and k[0, 0] > 0 and k[1, 1] > 0 and k[2, 2] == 1.0):
-            self._reject("camera_info", f"CameraInfo K is not a camera matrix: {list(message.k)}")
-            return
-        if message.distortion_model not in _DISTORTION_MODELS and len(message.d) > 0:
-            self._reject("camera_info", f"CameraInfo distortion model {message.distortion_model!r} is not "
-                                        f"supported ({', '.join(_DISTORTION_MODELS)})")
-            return
-        distortion = np.array(message.d, dtype=float) if len(message.d) else np.zeros(5)
-        if len(distortion) not in (4, 5, 8, 12, 14) or not np.all(np.isfinite(distortion)):
-            self._reject("camera_info", f"CameraInfo D has {len(distortion)} coefficients or non-finite ones")
-            return
-        intrinsics = (k, distortion, (message.width, message.height))
-        old_k, old_d, old_size = self._intrinsics
-        if old_size != intrinsics[2] or not (np.array_equal(old_k, k) and np.array_equal(old_d, distortion)):
-            self._intrinsics = intrinsics
-            self._build_markers()
+        try:
+            self.estimator.set_camera_info(message.k, message.d, message.distortion_model, message.width,
+                                           message.height)
+        except CameraInfoError as error:
+            self._reject(error.reason, str(error))
 
     def _on_capture_reference(self, request, response):
-        self.line.reset(None)
+        self.estimator.set_reference(None)
         response.success, response.message = True, "alpha0 will be captured from the next frame with a line"
         return response
 
@@ -243,33 +221,33 @@ class TorsionEstimatorNode(Node):
             self._reject(error.reason, str(error))
             return
         self.counts["frames"] += 1
-        line, torsion = self.line.measure(grey)
-        markers = None
-        if (message.width, message.height) != self._intrinsics[2]:
-            self._reject("image_size", f"image is {message.width}x{message.height} but the intrinsics are for "
-                                        f"{self._intrinsics[2][0]}x{self._intrinsics[2][1]}: no marker pose")
-        else:
-            markers = self._markers.estimate(grey)
+        estimate = self.estimator.estimate(grey)
+        if estimate.size_mismatch:
+            self._reject("image_size", estimate.size_mismatch)
+        self._count(estimate)
         stamp = message.header.stamp
+        if estimate.line is not None:
+            self._publish_torsion(stamp, estimate.torsion_rad)
+        if estimate.orientation is not None:
+            self._publish_orientation(stamp, estimate.orientation)
+        if self.get_parameter("publish_debug_image").value:
+            self._publish_debug(message.header, grey, estimate)
+
+    def _count(self, estimate: FrameEstimate) -> None:
+        """The counts and the last estimates' quality (``/diagnostics``)."""
+        line, markers = estimate.line, estimate.markers
         if line is None:
             self.counts["no_line"] += 1
         else:
             self.counts["lines"] += 1
-            self.last_quality.update(line_angle=line.angle, torsion=torsion, line_angle_std=line.angle_std,
+            self.last_quality.update(line_angle=line.angle, torsion=estimate.torsion_rad, line_angle_std=line.angle_std,
                                      line_rms_residual_px=line.rms_residual_px, line_inliers=line.inliers)
-            self._publish_torsion(stamp, torsion)
         if markers is None:
             self.counts["no_markers"] += 1
-            if line is not None and self.get_parameter("orientation_from_line").value:
-                self._publish_orientation(stamp, Rotation.from_rotvec([torsion, 0.0, 0.0]))
         else:
             self.counts["orientations"] += 1
-            self.last_quality.update(markers=markers.markers,
-                                     rms_reprojection_px=markers.rms_reprojection_px,
+            self.last_quality.update(markers=markers.markers, rms_reprojection_px=markers.rms_reprojection_px,
                                      centre_offset_m=markers.centre_offset_m)
-            self._publish_orientation(stamp, markers.rotation)
-        if self.get_parameter("publish_debug_image").value:
-            self._publish_debug(message.header, grey, line, markers, torsion)
 
     # -- publishing ------------------------------------------------------------------------------------
     def _publish_torsion(self, stamp, torsion: float) -> None:
@@ -289,9 +267,10 @@ class TorsionEstimatorNode(Node):
             float(x), float(y), float(z), float(w))
         self.orientation_publisher.publish(message)
 
-    def _publish_debug(self, header, grey, line, markers, torsion) -> None:
-        camera_matrix, distortion, _ = self._intrinsics
-        overlay = draw_overlay(grey, line, markers, camera_matrix, distortion, torsion)
+    def _publish_debug(self, header, grey, estimate: FrameEstimate) -> None:
+        intrinsics = self.estimator.intrinsics
+        overlay = draw_overlay(grey, estimate.line, estimate.markers, intrinsics.camera_matrix, intrinsics.distortion,
+                               estimate.torsion_rad)
         message = Image()
         message.header = header
         message.height, message.width = overlay.shape[:2]
@@ -301,7 +280,6 @@ class TorsionEstimatorNode(Node):
         self.debug_publisher.publish(message)
 
     def _publish_diagnostics(self) -> None:
-        status = DiagnosticStatus(name="eye_vision: torsion_estimator", hardware_id="eye_camera")
         rejected = sum(self.rejections.values())
         level = WARN if rejected or self.counts["frames"] == 0 else OK
         message = (f"{self.counts['frames']} frames, {self.counts['lines']} lines, "
@@ -311,12 +289,11 @@ class TorsionEstimatorNode(Node):
             rate_level, behind, rate_values = self._rate_log([self._frame_rate.report()], time.monotonic())
             level = max(level, rate_level)
             message += f"; {behind}" if behind else ""
-        status.level, status.message = bytes([level]), message
         values = {**{f"count.{k}": v for k, v in self.counts.items()},
                   **{f"rejected.{k}": v for k, v in self.rejections.items()},
                   **{f"last.{k}": v for k, v in self.last_quality.items()}, **rate_values,
                   "mode": "lockstep" if self._lockstep else "real time"}
-        status.values = [KeyValue(key=key, value=str(value)) for key, value in values.items()]
+        status = diagnostics.status("eye_vision: torsion_estimator", "eye_camera", level, message, values)
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_publisher.publish(array)
