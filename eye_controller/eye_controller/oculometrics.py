@@ -11,7 +11,7 @@ quaternion arrays ``(N, 4)`` in scalar-last ``(x, y, z, w)`` order, the order of
 the ``as_dict`` methods add the ``_deg`` / ``_dps`` / ``_ms`` keys that reports use.
 
 Definitions (paper 001, the thesis, section "Main Sequence"; human figures in
-``/work/shared/reference/oculomotor.md``):
+``../shared/reference/oculomotor.md``, relative to the repository):
 
 - **Angular speed** ``|ω(t_k)|``: the rotation angle between the neighbouring
   samples divided by their time span, ``|rotvec(R_{k+1} R_{k-1}^T)| / (t_{k+1} - t_{k-1})``
@@ -19,8 +19,8 @@ Definitions (paper 001, the thesis, section "Main Sequence"; human figures in
   same in head and eye coordinates, and includes torsional velocity.
 - **Saccade detection** (two thresholds, the usual velocity criterion): a saccade is
   a maximal stretch in which the speed stays at or above ``boundary_threshold``
-  and that contains at least one sample at or above ``detection_threshold``
-  (default 30 °/s and 5 °/s). Its **onset** and **offset** are the crossings of
+  (default 5 °/s) and that contains at least one sample at or above
+  ``detection_threshold`` (default 30 °/s). Its **onset** and **offset** are the crossings of
   ``boundary_threshold``, linearly interpolated between samples. Candidates closer
   than ``min_interval`` are merged; those shorter than ``min_duration`` or smaller
   than ``min_amplitude`` are dropped.

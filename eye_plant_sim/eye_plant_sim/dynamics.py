@@ -269,8 +269,8 @@ class SingleEyeStepper:
     """The RKMK4 step of :func:`step` for one eye, with the 3-vector algebra on plain floats.
 
     Numerically the same scheme as :func:`step` (tests hold them together); it exists because for a
-    single eye numpy's per-call overhead, not arithmetic, dominates: measured 7 times faster than
-    :func:`step` on one eye (eye_plant_sim README, "Measured").
+    single eye numpy's per-call overhead, not arithmetic, dominates: it measured several times faster
+    than :func:`step` on one eye (eye_plant_sim README, "Measured").
     The stage orientations ``R exp(θ^)`` enter the cable model only through the linear features
     ``L vec(R exp(θ^))`` (:class:`EyeModel`), and Rodrigues' formula is linear in 13 fixed matrices, so
     once per step the features of ``R`` times each of them are computed and every stage is one

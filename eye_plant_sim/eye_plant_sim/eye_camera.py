@@ -95,10 +95,9 @@ class EyeCamera:
     "mono8" or "rgb8" (grey replicated). ``seed``: for the noise. ``supersample``: rays per pixel
     side. ``texel``: panel texture resolution, m (0.25 mm is about half a pixel at 0.25 m).
 
-    Cost per 640x480 frame on one core of the development machine (``eye-torsion bench`` reports it as
-    ``fps_render``): about 30 ms at ``supersample=3`` for an ideal pinhole (one homography warp), 90 ms
-    with distortion (per-ray remap); about 10 ms at ``supersample=1``, where the line is still measured
-    to 0.002 deg RMS.
+    An ideal pinhole renders by one homography warp, a distorted camera by a per-ray remap (several
+    times dearer); the cost per frame is measured by ``eye-torsion bench`` (``fps_render``) and
+    given in the eye_plant_sim README, "Measured".
     """
 
     def __init__(self, camera: CameraSpec, panel: PanelSpec, *, noise_sigma: float = 0.0,

@@ -133,8 +133,8 @@ class PlantSimNode(Node):
                   read_only=True)
         blur = p("camera_blur_px", 0.7, "Camera optical blur, Gaussian sigma in px (0: none); fixed at start.",
                  (0.0, 10.0), read_only=True)
-        supersample = p("camera_supersample", 1, "Rays per pixel side of the camera renderer (1 costs about 10 ms a "
-                        "frame); fixed at start.", (1, 4), read_only=True)
+        supersample = p("camera_supersample", 1, "Rays per pixel side of the camera renderer (the cost grows with "
+                        "its square; README, Measured); fixed at start.", (1, 4), read_only=True)
         encoding = p("camera_encoding", "mono8", f"Camera image encoding, one of {list(ENCODINGS)}; fixed at start.",
                      read_only=True)
         seed = p("camera_seed", 0, "Seed of the camera's read noise (a run is repeatable); fixed at start.",

@@ -18,10 +18,10 @@ its own; this module refines the Hough line:
    width, found along most of its length, is accepted, so a frame without the painted line gives no
    estimate rather than the slope of some other edge.
 
-Why this refinement (measured with ``eye-torsion bench``, 640x480, noise sigma 5, 1 px blur, +-5 deg,
-one core of the 2-core development machine under load): Hough alone 0.14 deg RMS (its 0.5 deg bins);
-Hough + edge fit 0.001 deg RMS at about 290 frames/s; OpenCV's line segment detector (LSD, the other
-candidate, :func:`lsd_line_angle`) 0.003 deg RMS at about 75 frames/s.
+Why this refinement (measured with ``eye-torsion bench``, 640x480, noise sigma 5, 1 px blur, +-5 deg):
+Hough alone 0.14 deg RMS (its 0.5 deg bins), Hough + edge fit 0.001 deg RMS, OpenCV's line segment
+detector (LSD, the other candidate, :func:`lsd_line_angle`) 0.003 deg RMS at a fraction of the edge
+fit's frame rate (eye_vision README, "Measured", gives the rates).
 
 Angles, in rad: ``alpha`` is the angle of the line from the image's upward vertical, positive
 counter-clockwise as the image is displayed (x right, y down), in (-pi/2, pi/2]. A camera rolled by

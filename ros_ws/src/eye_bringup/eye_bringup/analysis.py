@@ -15,7 +15,7 @@ Sections:
   the settled orientation per trial (its last sample).
 - ``main_sequence``: D = a·A + b and V = Vmax·(1 − e^(−A/C)) fits of those saccades
   (every detected one without targets), skewness by amplitude, and the human
-  reference figures beside them (``/work/shared/reference/oculomotor.md``).
+  reference figures beside them (``../shared/reference/oculomotor.md``, relative to the repository).
 - ``listing``: Listing's plane fitted to the settled orientations (the saccade end
   orientations without targets): SD, primary position, and the largest deviation
   of the trajectories' samples from it.

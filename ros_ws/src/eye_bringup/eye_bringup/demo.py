@@ -363,10 +363,10 @@ class DemoOptions:
     inverse_cycles: int = 5
     amplitude_deg: float = 10.0
     phase_s: float = 0.4
-    #: Eye camera rate, Hz, in both runs. Rendering, estimating and recording a 640x480 frame costs
-    #: 35-100 ms of CPU in all on a 2-core machine; at the camera's 30 Hz, in real time, that starves
-    #: the driver and the plant, and in lockstep (every frame processed) it is the graph's largest
-    #: cost after the plant and the driver. The demo reads the vision estimates at rest.
+    #: Eye camera rate, Hz, in both runs. Rendering, estimating and recording a frame is the graph's
+    #: largest cost after the plant and the driver (eye_bringup README, "make demo"): at the camera's
+    #: 30 Hz, in real time, it starves the driver and the plant. The demo reads the vision estimates
+    #: at rest.
     camera_rate_hz: float = 5.0
     #: Run the graphs on the host's clock instead of in lockstep (timing experiments).
     real_time: bool = False
