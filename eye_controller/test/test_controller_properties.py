@@ -1,5 +1,7 @@
 """Property-based: over random starts and targets, every emitted command is within the motor limits
-and every refusal carries a reason."""
+and every refusal carries a reason; and inside the known workspace (both ends have a stable no-slack
+equilibrium, by the plant's statics) nearly every target gets a plan, so a planner that refused
+everything would fail."""
 
 from __future__ import annotations
 
@@ -11,12 +13,14 @@ from scipy.spatial.transform import Rotation
 
 from eye_controller.planner import REFUSAL_REASONS, SaccadePlanner
 from eye_controller.plant_models import PlantModels
-from eye_controller.targets import TorsionRule, direction_from_angles
+from eye_controller.targets import TargetError, TorsionRule, direction_from_angles
 from eye_description.description import load_description
 
 PLANT = PlantModels(load_description())
 PLANNER = SaccadePlanner(PLANT)
 HARDWARE = PLANNER.hardware_limits
+#: The least share of plans accepted where both ends lie in the workspace (the batches accept all).
+MIN_ACCEPTED_INSIDE = 0.9
 
 degrees = st.floats(min_value=-50.0, max_value=50.0, allow_nan=False)
 torsions = st.floats(min_value=-20.0, max_value=20.0, allow_nan=False)
@@ -24,6 +28,10 @@ torsions = st.floats(min_value=-20.0, max_value=20.0, allow_nan=False)
 
 def listing(h_deg, v_deg):
     return TorsionRule().target(direction_from_angles(np.deg2rad(h_deg), np.deg2rad(v_deg)))
+
+
+def inside_workspace(start: Rotation, target: Rotation | None) -> bool:
+    return target is not None and PLANT.equilibrium(start).feasible and PLANT.equilibrium(target).feasible
 
 
 def check(plan):
@@ -41,20 +49,48 @@ def check(plan):
         assert plan.knot_commands_rad is None
 
 
-@pytest.mark.slow
-@given(degrees, degrees, degrees, degrees, torsions)
-@settings(max_examples=40, deadline=None, derandomize=True)
-def test_orientation_targets_give_safe_plans_or_reasoned_refusals(h0, v0, h1, v1, torsion):
-    start = listing(h0 * 0.7, v0 * 0.7)
-    target = listing(h1, v1) * Rotation.from_rotvec([np.deg2rad(torsion), 0.0, 0.0])
-    check(PLANNER.plan(target, start))
+def check_share_inside(outcomes: list[tuple[bool, bool]], min_inside: int) -> None:
+    """Of the examples inside the workspace (at least ``min_inside`` of them), most were planned."""
+    inside = [accepted for is_inside, accepted in outcomes if is_inside]
+    assert len(inside) >= min_inside, f"only {len(inside)} examples inside the workspace: too few to judge"
+    assert np.mean(inside) >= MIN_ACCEPTED_INSIDE, f"{sum(inside)} of {len(inside)} in-workspace targets planned"
 
 
 @pytest.mark.slow
-@given(degrees, degrees, st.floats(min_value=-1.5, max_value=1.5), st.floats(min_value=-1.5, max_value=1.5),
-       st.floats(min_value=-1.0, max_value=1.0))
-@settings(max_examples=30, deadline=None, derandomize=True)
-def test_gaze_targets_give_safe_plans_or_reasoned_refusals(h0, v0, x, y, z):
+def test_orientation_targets_give_safe_plans_or_reasoned_refusals():
+    outcomes = []
+
+    @given(degrees, degrees, degrees, degrees, torsions)
+    @settings(max_examples=40, deadline=None, derandomize=True)
+    def plan_one(h0, v0, h1, v1, torsion):
+        start = listing(h0 * 0.7, v0 * 0.7)
+        target = listing(h1, v1) * Rotation.from_rotvec([np.deg2rad(torsion), 0.0, 0.0])
+        plan = PLANNER.plan(target, start)
+        check(plan)
+        outcomes.append((inside_workspace(start, target), plan.accepted))
+
+    plan_one()
+    check_share_inside(outcomes, min_inside=20)
+
+
+@pytest.mark.slow
+def test_gaze_targets_give_safe_plans_or_reasoned_refusals():
     """Any direction vector, including backward, tiny or degenerate ones."""
-    start = listing(h0 * 0.6, v0 * 0.6)
-    check(PLANNER.plan_gaze(np.array([x, y, z]), start))
+    outcomes = []
+
+    @given(degrees, degrees, st.floats(min_value=-1.5, max_value=1.5), st.floats(min_value=-1.5, max_value=1.5),
+           st.floats(min_value=-1.0, max_value=1.0))
+    @settings(max_examples=30, deadline=None, derandomize=True)
+    def plan_one(h0, v0, x, y, z):
+        start = listing(h0 * 0.6, v0 * 0.6)
+        direction = np.array([x, y, z])
+        plan = PLANNER.plan_gaze(direction, start)
+        check(plan)
+        try:
+            target = TorsionRule().target(direction)
+        except TargetError:
+            target = None
+        outcomes.append((inside_workspace(start, target), plan.accepted))
+
+    plan_one()
+    check_share_inside(outcomes, min_inside=5)
