@@ -74,11 +74,11 @@ def test_fake_motors_follow_the_planned_saccade(ros_run, probe, wait_for):
     assert abs(start_wall - time.time()) < 5.0            # stamped now + start_delay_s, in wall-clock time
     received = time.monotonic() + max(0.0, start_wall - time.time())
     wait_for(lambda: probe.states[-1][0] > received + duration + 1.0, TIMEOUT_S, "the plan's end and one second of holding")
+    # The fake bus's watchdog is its longest (2.54 s): a trip means the driver stalled that long, a failure.
     trips = [float(match) for match in re.findall(r"\[(\d+\.\d+)\] \[dynamixel_driver\]: .*watchdog tripped",
                                                   driver.output())]
-    if any(trip > start_wall - 0.1 for trip in trips):
-        pytest.skip("the driver's bus watchdog tripped during the plan (the loaded machine starved it for "
-                    "> 100 ms), so the fake motors dropped it: nothing to check about the planner")
+    assert not any(trip > start_wall - 0.1 for trip in trips), \
+        f"the driver's bus watchdog tripped during the plan, so the motors dropped it:\n{driver.output()}"
     # The fake motors hold the last command, up to the servo's static error under the cable load.
     assert np.max(np.abs(probe.states[-1][1] - final)) < 0.01
     during = [(p, v) for t, p, v in probe.states if t >= received - 0.1]

@@ -116,13 +116,8 @@ def test_shipped_profiles_stop_the_driver_first_and_name_real_executables(name):
     # Respawned only where the bus (real motors, or the pty fake) outlives the driver.
     driver = profile.node("dynamixel_driver")
     assert driver.respawn == (driver.parameters.get("port", "fake") != "fake")
-    for spec in profile.nodes:
-        if spec.package == "eye_bringup":
-            assert spec.executable in declared("eye_bringup")
-    pending = [f"{s.package}/{s.executable}" for s in profile.nodes if s.executable not in declared(s.package)]
-    if pending:
-        pytest.skip(f"not declared yet by their packages (integration pending): {pending}")
-    for spec in profile.nodes:
+    for spec in profile.nodes:   # every package declares what the profile starts, and it is installed
+        assert spec.executable in declared(spec.package), f"{spec.package} does not declare {spec.executable}"
         resolve_executable(spec.package, spec.executable)
 
 
