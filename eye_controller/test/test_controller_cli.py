@@ -27,7 +27,10 @@ def test_single_saccade_json():
         assert isinstance(result[key], float), key
     assert result["accepted"] is True
     assert result["final_error_deg"] < 0.2 and result["min_tension_n"] >= 0.5
-    assert 0 < result["peak_velocity_dps"] < 1000
+    # The gaze turns 18.3 deg: the peak speed lies above the saccade's mean speed and, for a single-peaked
+    # profile, within twice it (a minimum-jerk profile peaks at 1.875 times its mean).
+    mean_dps = 18.338 / (1e-3 * result["measured_duration_ms"])
+    assert mean_dps < result["peak_velocity_dps"] < 2.0 * mean_dps
 
 
 def test_unreachable_target_json_says_why():

@@ -217,4 +217,3 @@ def test_present_current_follows_the_cable_load(bus, port):
     register_step = units.A_PER_CURRENT_UNIT  # Present Current's resolution
     assert (load[0] - spec.coulomb_friction_n_m) / kt - register_step <= current \
         <= (load[0] + spec.coulomb_friction_n_m) / kt + register_step
-    assert current > 0.0

@@ -7,7 +7,10 @@ from pathlib import Path
 
 import pytest
 
+from eye_description.description import load_description
 from eye_plant_sim.cli import main
+from eye_plant_sim.dynamics import EyeModel
+from eye_plant_sim.experiments import step_response
 
 
 def run_json(capsys, *argv):
@@ -24,10 +27,14 @@ def test_equilibrium(capsys):
     assert result["min_tension_n"] == min(result["tensions_n"]) >= 0.5
 
 
-def test_step(capsys):
+def test_step_reports_the_cores_step_response(capsys):
     result = run_json(capsys, "step", "--axis", "vertical", "--motor-step-deg", "10", "--duration-s", "0.4")
-    assert {"rise_time_ms", "overshoot_pct", "final_deg"} <= result.keys()
-    assert result["final_deg"] > 0 and 10 <= result["rise_time_ms"] <= 80
+    description = load_description(with_camera=False)
+    response = step_response(EyeModel.from_description(description), description.motor, "vertical", 10.0,
+                             duration_s=0.4)
+    assert {key: result[key] for key in response.as_dict()} == pytest.approx(response.as_dict())
+    assert result["axis"] == "vertical" and result["motor_step_deg"] == 10.0 and result["motors_in_loop"] is True
+    assert result["final_deg"] > 0.0          # the vertical agonist (SR) raises the eye: vertical is + up
 
 
 def test_range(capsys):
@@ -47,7 +54,10 @@ def test_cyclotorsion(capsys):
 
 def test_bench_reports_both_numbers(capsys):
     result = run_json(capsys, "bench", "--steps", "200", "--batch-size", "50", "--batch-steps", "5", "--repeats", "2")
-    assert result["real_time_factor"] > 0 and result["batch_eye_steps_per_s"] > 0
+    # The report's figures are its runs' best, consistently converted (a benchmark, not timed here).
+    assert result["real_time_factor"] == max(result["real_time_factor_runs"])
+    assert result["batch_eye_steps_per_s"] == max(result["batch_eye_steps_per_s_runs"])
+    assert result["single_eye_step_us"] == pytest.approx(1e3 / result["real_time_factor"])
 
 
 def test_bad_arguments_exit_nonzero():

@@ -22,7 +22,10 @@ def responses(description):
             for axis in ("horizontal", "vertical") for step in (10.0, 20.0, -10.0)}
 
 
-def test_steps_have_no_significant_overshoot_and_rise_in_tens_of_ms(responses):
+def test_tuned_steps_rise_in_tens_of_ms_without_overshoot(responses):
+    """A tuned value, not a prediction: eye.yaml's cable stiffness was chosen so that these steps show no
+    overshoot and rise in tens of ms (paper 003 Fig. 7 gives no numbers; 55-70 ms here). The test holds
+    the model to that tuning; the sign of each response is physics (agonist wins)."""
     for key, response in responses.items():
         assert response.overshoot_pct < 2.0, key
         assert 10.0 <= response.rise_time_ms <= 80.0, key

@@ -31,7 +31,9 @@ def run(bank, seconds, dt=1e-3, **kwargs):
     return [np.array(x) for x in zip(*trace)]
 
 
-def test_no_load_speed_is_77_rpm_at_full_pwm(spec):
+def test_tuned_no_load_speed_is_the_datasheets_77_rpm_at_full_pwm(spec):
+    """A tuned value: motors.yaml derives the viscous friction so that full PWM without load gives the
+    e-manual's 77 rpm. This checks that derivation and the model's integration of it, both directions."""
     bank = MotorBank(spec, 2)
     run(bank, 1.0, mode=OperatingMode.PWM, torque_enabled=True, goal_pwm=[1.0, -1.0])
     np.testing.assert_allclose(bank.velocity_rad_s, [77 * RPM, -77 * RPM], rtol=1e-3)
@@ -62,7 +64,7 @@ def test_speed_falls_linearly_with_load_along_the_speed_torque_line(spec):
     speeds = bank.velocity_rad_s
     slopes = np.diff(speeds) / np.diff(loads)
     np.testing.assert_allclose(slopes, slopes[0], rtol=1e-6)
-    assert speeds[0] == pytest.approx(77 * RPM, rel=1e-3)
+    assert speeds[0] == pytest.approx(77 * RPM, rel=1e-3)      # the tuned no-load speed, as above
     # Extrapolated to zero speed, the line ends at the stall torque minus the gearbox's Coulomb friction.
     assert -speeds[0] / slopes[0] == pytest.approx(3.0 - spec.coulomb_friction_n_m, rel=1e-6)
 

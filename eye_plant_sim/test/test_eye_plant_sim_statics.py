@@ -63,7 +63,14 @@ def test_equilibrium_balances_torque_exactly_within_every_limit(model, angles_de
     assert tensions.min() >= model.min_tension_n - 1e-9 and tensions.max() <= model.max_tension_n + 1e-9
     low, high = model.motor_limits_rad
     assert np.all(result.spindle_rad >= low) and np.all(result.spindle_rad <= high)
-    assert result.stiffness_eigenvalues.min() > 0
+    # The reported stiffness is that of the torque itself (central differences, spindles held), and stable.
+    step = 1e-6
+    jacobian = np.column_stack([(model.cable_torque(result.rotation @ so3.exp(step * axis), result.spindle_rad)[0]
+                                 - model.cable_torque(result.rotation @ so3.exp(-step * axis), result.spindle_rad)[0])
+                                / (2 * step) for axis in np.eye(3)])
+    np.testing.assert_allclose(result.stiffness_eigenvalues, np.linalg.eigvalsh(-0.5 * (jacobian + jacobian.T)),
+                               rtol=1e-5, atol=1e-6)
+    assert result.stiffness_eigenvalues.min() >= STIFFNESS_MARGIN_N_M_PER_RAD * (1 - 1e-6)
 
 
 def test_the_remaining_freedom_is_closest_to_pretension(model):
