@@ -19,8 +19,11 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
+  <exec_depend>python3-clarabel-pip</exec_depend>
+  <exec_depend>python3-daqp-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>builtin_interfaces</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
