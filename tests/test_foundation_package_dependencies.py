@@ -95,3 +95,27 @@ def test_the_scan_sees_lazy_imports_and_knows_every_key(tmp_path):
     with pytest.raises(AssertionError, match="no rosdep key"):
         rosdep_key("some_unknown_library")
 
+
+def _pins(path: Path) -> dict[str, str]:
+    pins = {}
+    for line in path.read_text().splitlines():
+        line = line.split("#")[0].strip()
+        if line:
+            name, _, version = line.partition("==")
+            assert version, f"{path.name}: {line!r} is not pinned to an exact version"
+            pins[name.split("[")[0].lower()] = version
+    return pins
+
+
+def test_the_apt_ros_requirements_are_pinned_ros_free_and_agree_with_the_venvs():
+    """requirements-jazzy.txt: exact pins, no ROS wheels, nothing apt ROS provides (numpy, setuptools, ...), and the
+    versions of requirements.txt where both pin a library, but OpenCV (5.x needs numpy 2, apt has 1.26)."""
+    venv, jazzy = _pins(REPO / "requirements.txt"), _pins(REPO / "requirements-jazzy.txt")
+    assert not [name for name in jazzy if name.startswith("ros-") or name.startswith("colcon")]
+    assert not set(jazzy) & {"numpy", "scipy", "setuptools", "matplotlib", "pyyaml", "tqdm", "pytest"}
+    shared = set(venv) & set(jazzy) - {"opencv-python-headless"}
+    assert {name: jazzy[name] for name in shared} == {name: venv[name] for name in shared}
+    # Every library the packages import that rosdep cannot give is in the apt ROS list.
+    pip_keys = {key for key in ROSDEP_KEYS.values() if key.endswith("-pip")}
+    assert {key.removeprefix("python3-").removesuffix("-pip") for key in pip_keys} <= set(jazzy)
+
