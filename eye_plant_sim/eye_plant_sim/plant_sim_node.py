@@ -61,6 +61,7 @@ each listener is called after every publish with ``(stamp, simulation)``.
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 from typing import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -99,6 +100,56 @@ RESEND_AFTER_S = 0.5
 class PlantSimNode(Node):
     def __init__(self, **kwargs):
         super().__init__("plant_sim", **kwargs)
+        settings = self._declare_parameters()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        #: What the simulated eye is, on /diagnostics (eye-analyze reads the routing from a bag by it).
+        self._model_values = {"model": settings.model, "cable_path": settings.cable_path,
+                              "pulleys": settings.pulleys}
+        self._tick_s = 1.0 / settings.publish_rate_hz
+        steps_per_tick = settings.physics_rate_hz / settings.publish_rate_hz
+        description = with_pulleys(load_description(), settings.pulleys)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.lockstep: ls.Lockstep | None = None
+        if self._lockstep_on:
+            if abs(steps_per_tick - round(steps_per_tick)) > 1e-9 or 1e9 * self._tick_s != round(1e9 * self._tick_s):
+                raise ValueError(f"lockstep needs a whole number of physics steps per tick and a tick of whole ns: "
+                                 f"physics_rate_hz {settings.physics_rate_hz:g} / publish_rate_hz "
+                                 f"{settings.publish_rate_hz:g}")
+            self._steps_per_tick = int(round(steps_per_tick))
+            self.lockstep = ls.Lockstep(int(round(1e9 * self._tick_s)), ls.names(settings.gates),
+                                        ls.names(settings.consumers), self.get_parameter("real_time_factor").value)
+        start_s = 0.0 if self._lockstep_on else self.get_clock().now().nanoseconds * 1e-9
+        self.simulation = PlantSimulation(description, model=settings.model, cable_path=settings.cable_path,
+                                          integrator=settings.integrator, physics_dt_s=1.0 / settings.physics_rate_hz,
+                                          start_time_s=start_s)
+        self._listeners: list[StateListener] = []
+        self._steps = 0
+        self._wall_start_s = self._wall_s()
+        self._sim_at_report = (self._wall_start_s, 0)
+        self._rate_log = RateLog(self)
+        self._rate_thresholds = (settings.warn_fraction, settings.error_fraction)
+        self._physics_rate_hz = settings.physics_rate_hz
+        self._physics_at_report = (self._wall_start_s, 0)
+        thresholds = dict(warn_fraction=settings.warn_fraction, error_fraction=settings.error_fraction)
+        self._publish_rate = RateMonitor("publishing", settings.publish_rate_hz, **thresholds)
+        self._camera_rate = (RateMonitor("camera", settings.camera_rate_hz, **thresholds)
+                             if settings.camera_rate_hz > 0.0 else None)
+        #: Real time: ticks that integrated past the newest motor report, and the worst lateness, s.
+        self.input_gaps = 0
+        self._worst_input_gap_s = 0.0
+
+        self._create_topics(description, settings)
+        self.get_logger().info(
+            f"plant_sim: model {settings.model}, {settings.cable_path} cables, {settings.integrator} at "
+            f"{settings.physics_rate_hz:g} Hz, joints {list(self.simulation.joint_names)}, "
+            + (f"lockstep on /clock, {1e3 * self._tick_s:g} ms ticks, gates {list(self.lockstep.gates)}, "
+               f"frame consumers {list(self.lockstep.frame_consumers)}" if self.lockstep is not None
+               else f"real time, publishing at {settings.publish_rate_hz:g} Hz")
+            + (f", eye camera at {settings.camera_rate_hz:g} Hz" if self.camera else ""))
+
+    def _declare_parameters(self) -> SimpleNamespace:
+        """Declare every parameter (descriptors and ranges); the values fixed at start, checked."""
         p = lambda *args, **kw: declare(self, *args, **kw)
         model = p("model", "six-cable", f"Plant model, one of {list(PLANT_MODELS)}; fixed at start.", read_only=True)
         cable_path = p("cable_path", "wrapped", f"Cable path of the six-cable eye, one of {list(PATH_MODELS)}; "
@@ -145,41 +196,14 @@ class PlantSimNode(Node):
                                      ("integrator", integrator, INTEGRATORS), ("camera_encoding", encoding, ENCODINGS)):
             if value not in choices:
                 raise ValueError(f"parameter {name} must be one of {list(choices)}, got {value!r}")
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        return SimpleNamespace(model=model, cable_path=cable_path, pulleys=pulleys, integrator=integrator,
+                               physics_rate_hz=physics_rate_hz, publish_rate_hz=publish_rate_hz, gates=gates,
+                               consumers=consumers, clock_rate_hz=clock_rate_hz, camera_rate_hz=camera_rate_hz,
+                               noise=noise, blur=blur, supersample=supersample, encoding=encoding, seed=seed,
+                               warn_fraction=warn_fraction, error_fraction=error_fraction)
 
-        #: What the simulated eye is, on /diagnostics (eye-analyze reads the routing from a bag by it).
-        self._model_values = {"model": model, "cable_path": cable_path, "pulleys": pulleys}
-        self._tick_s = 1.0 / publish_rate_hz
-        steps_per_tick = physics_rate_hz / publish_rate_hz
-        description = with_pulleys(load_description(), pulleys)
-        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.lockstep: ls.Lockstep | None = None
-        if self._lockstep_on:
-            if abs(steps_per_tick - round(steps_per_tick)) > 1e-9 or 1e9 * self._tick_s != round(1e9 * self._tick_s):
-                raise ValueError(f"lockstep needs a whole number of physics steps per tick and a tick of whole ns: "
-                                 f"physics_rate_hz {physics_rate_hz:g} / publish_rate_hz {publish_rate_hz:g}")
-            self._steps_per_tick = int(round(steps_per_tick))
-            self.lockstep = ls.Lockstep(int(round(1e9 * self._tick_s)), ls.names(gates), ls.names(consumers),
-                                        self.get_parameter("real_time_factor").value)
-        start_s = 0.0 if self._lockstep_on else self.get_clock().now().nanoseconds * 1e-9
-        self.simulation = PlantSimulation(description, model=model, cable_path=cable_path, integrator=integrator,
-                                          physics_dt_s=1.0 / physics_rate_hz, start_time_s=start_s)
-        self._listeners: list[StateListener] = []
-        self._steps = 0
-        self._wall_start_s = self._wall_s()
-        self._sim_at_report = (self._wall_start_s, 0)
-        self._rate_log = RateLog(self)
-        self._rate_thresholds = (warn_fraction, error_fraction)
-        self._physics_rate_hz = physics_rate_hz
-        self._physics_at_report = (self._wall_start_s, 0)
-        self._publish_rate = RateMonitor("publishing", publish_rate_hz, warn_fraction=warn_fraction,
-                                         error_fraction=error_fraction)
-        self._camera_rate = RateMonitor("camera", camera_rate_hz, warn_fraction=warn_fraction,
-                                        error_fraction=error_fraction) if camera_rate_hz > 0.0 else None
-        #: Real time: ticks that integrated past the newest motor report, and the worst lateness, s.
-        self.input_gaps = 0
-        self._worst_input_gap_s = 0.0
-
+    def _create_topics(self, description, settings: SimpleNamespace) -> None:
+        """The subscriptions, publishers, the eye camera and the timers of the chosen mode."""
         if self._lockstep_on:
             self.create_subscription(JointTrajectory, "eye/motor_motion", self._on_motor_motion, 10)
         else:
@@ -189,10 +213,11 @@ class PlantSimNode(Node):
         self._tensions_pub = self.create_publisher(JointState, "eye/cable_tensions", 10)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.camera = None
-        if camera_rate_hz > 0.0:
-            self.camera = EyeCameraPublisher(self, EyeCamera(
-                description.camera, description.panel, noise_sigma=noise, blur_px=blur, encoding=encoding,
-                seed=seed, supersample=supersample), camera_rate_hz, lockstep=self._lockstep_on)
+        if settings.camera_rate_hz > 0.0:
+            camera = EyeCamera(description.camera, description.panel, noise_sigma=settings.noise,
+                               blur_px=settings.blur, encoding=settings.encoding, seed=settings.seed,
+                               supersample=settings.supersample)
+            self.camera = EyeCameraPublisher(self, camera, settings.camera_rate_hz, lockstep=self._lockstep_on)
             self.add_state_listener(self.camera)
         if self.lockstep is not None:
             self._clock_pub = self.create_publisher(ClockMessage, "/clock", 10)
@@ -203,7 +228,7 @@ class PlantSimNode(Node):
                 self.create_subscription(ClockMessage, consumer, lambda m, c=consumer: self._on_frame_done(c, m), 10)
             self._requested_wall_s = -math.inf
             self._stall_logged_s = -math.inf
-            self._clock_period_ns = int(round(1e9 / clock_rate_hz))
+            self._clock_period_ns = int(round(1e9 / settings.clock_rate_hz))
             self._clock_sent_ns: int | None = None
             self._pace_timer = None
             # Steps follow their inputs at once; this timer only re-sends a request nobody answered and logs stalls.
@@ -211,13 +236,6 @@ class PlantSimNode(Node):
         else:
             self.create_timer(self._tick_s, self._tick, clock=self._steady)
         self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
-        self.get_logger().info(
-            f"plant_sim: model {model}, {cable_path} cables, {integrator} at {physics_rate_hz:g} Hz, joints "
-            f"{list(self.simulation.joint_names)}, "
-            + (f"lockstep on /clock, {1e3 * self._tick_s:g} ms ticks, gates {list(self.lockstep.gates)}, "
-               f"frame consumers {list(self.lockstep.frame_consumers)}" if self.lockstep is not None
-               else f"real time, publishing at {publish_rate_hz:g} Hz")
-            + (f", eye camera at {camera_rate_hz:g} Hz" if self.camera else ""))
 
     # -- parameters and time -----------------------------------------------------------------------------
     def _on_set_parameters(self, parameters) -> SetParametersResult:
