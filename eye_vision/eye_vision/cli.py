@@ -88,16 +88,12 @@ def _timed_rates(function, frames: list[np.ndarray]) -> tuple[float, float]:
     return len(frames) / (time.process_time() - cpu), len(frames) / (time.perf_counter() - wall)
 
 
-def benchmark(frames: int = 40, seed: int = 0, progress=None) -> dict:
-    """Speed and accuracy of the line and marker methods on rendered 640x480 frames (see module doc)."""
-    from eye_description.camera import load_camera_and_panel
+def _rendered_frames(camera, panel, frames: int, seed: int, progress=None):
+    """``frames`` line frames (primary gaze, torsion uniform in ±5°) with their line angles (rad), and
+    ``frames`` marker frames (Fick angles uniform in ±30°) with their orientations, and the CPU s it took."""
     from eye_description.frames import from_gaze_angles
     from eye_plant_sim.eye_camera import EyeCamera
 
-    from .markers import MarkerOrientation
-
-    cv2.setNumThreads(1)
-    camera, panel = load_camera_and_panel()
     eye_camera = EyeCamera(camera, panel, noise_sigma=5.0, blur_px=1.0, seed=seed)
     rng = np.random.default_rng(seed)
     torsions = rng.uniform(-math.radians(5.0), math.radians(5.0), frames)
@@ -116,7 +112,29 @@ def benchmark(frames: int = 40, seed: int = 0, progress=None) -> dict:
         marker_truth.append(rotation)
         if progress is not None:
             progress()
-    render_cpu = time.process_time() - render_cpu
+    return line_frames, line_truth, marker_frames, marker_truth, time.process_time() - render_cpu
+
+
+def _marker_errors(estimator, frames, truths) -> np.ndarray:
+    """Per-axis absolute errors (deg, (found, 3)) of the marker estimates against the rendered truth."""
+    worst = []
+    for frame, truth in zip(frames, truths):
+        estimate = estimator.estimate(frame)
+        if estimate is not None:
+            worst.append(np.abs(np.degrees((truth.inv() * estimate.rotation).as_rotvec())))
+    return np.array(worst).reshape(-1, 3)
+
+
+def benchmark(frames: int = 40, seed: int = 0, progress=None) -> dict:
+    """Speed and accuracy of the line and marker methods on rendered 640x480 frames (see module doc)."""
+    from eye_description.camera import load_camera_and_panel
+
+    from .markers import MarkerOrientation
+
+    cv2.setNumThreads(1)
+    camera, panel = load_camera_and_panel()
+    line_frames, line_truth, marker_frames, marker_truth, render_cpu = _rendered_frames(camera, panel, frames, seed,
+                                                                                        progress)
     detector = painted_line_detector(camera, panel)
     free = MarkerOrientation(camera.camera_matrix, camera.distortion, panel, camera.R_eye_camera,
                              camera.t_eye_camera, fixed_centre=False)
@@ -128,16 +146,8 @@ def benchmark(frames: int = 40, seed: int = 0, progress=None) -> dict:
     hough_errors = np.degrees([line.hough_angle - truth for line, truth in found])
     lsd = [(lsd_line_angle(frame), truth) for frame, truth in zip(line_frames, line_truth)]
     lsd_errors = np.degrees([angle - truth for angle, truth in lsd if angle is not None])
-
-    def marker_errors(estimator):
-        worst = []
-        for frame, truth in zip(marker_frames, marker_truth):
-            estimate = estimator.estimate(frame)
-            if estimate is not None:
-                worst.append(np.abs(np.degrees((truth.inv() * estimate.rotation).as_rotvec())))
-        return np.array(worst).reshape(-1, 3)
-
-    free_errors, fixed_errors = marker_errors(free), marker_errors(fixed)
+    free_errors = _marker_errors(free, marker_frames, marker_truth)
+    fixed_errors = _marker_errors(fixed, marker_frames, marker_truth)
     fps_line, fps_line_wall = _timed_rates(detector.detect, line_frames)
     fps_markers, fps_markers_wall = _timed_rates(fixed.estimate, marker_frames)
     fps_free, _ = _timed_rates(free.estimate, marker_frames)
