@@ -385,26 +385,14 @@ def _solve_with_lazy_outputs(base: QuadraticProgram, outputs: _KnotOutputs, solv
                     f"outputs still violated after {max_rounds} rounds")
 
 
-def solve_horizon(problem: HorizonProblem, model: AffineModelSequence, knots: int,
-                  solver: str = DEFAULT_SOLVER, warm_start: np.ndarray | None = None) -> HorizonSolution:
-    """The optimal knot commands for a saccade of ``knots`` intervals (see module doc).
-
-    The decision variables are the knot increments, so the speed limit is a simple bound;
-    the tension, position and output rows are handed to the solver lazily
-    (:func:`_solve_with_lazy_outputs`), which returns the optimum of the full problem.
-    ``warm_start`` is a previous increment vector.
-    """
-    if knots < 1:
-        raise ValueError("a saccade needs at least one knot interval")
-    m = problem.inputs
-    weights, limits, h = problem.weights, problem.limits, problem.knot_period_s
-    tail = problem.tail_knots
+def _cost_blocks(problem: HorizonProblem, knots: int, state_maps: np.ndarray, state_offsets: np.ndarray,
+                 command_maps: np.ndarray) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], float]:
+    """The paper's cost terms (paper 001 eqs 35-40, and J_path) as least-squares blocks ``(A, b)`` in the knot
+    increments z, each term ``|A z − b|²``; and the scale of the energy block, a scaled identity."""
+    weights, h, tail = problem.weights, problem.knot_period_s, problem.tail_knots
     steps = knots + tail
-    size = m * knots
-    state_maps, state_offsets = _condense(problem, model, knots)
-    command_maps = _command_maps(knots, m, steps)
+    size = problem.inputs * knots
     orientation = problem.orientation_map
-    u0 = problem.initial_command
 
     blocks: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     # J_x (eq 35): final orientation of the saccade on the goal.
@@ -428,7 +416,29 @@ def solve_horizon(problem: HorizonProblem, model: AffineModelSequence, knots: in
                           -scale * (state_offsets[1:] @ projection.T).reshape(-1))
     # J_uacc (eq 40): the last command on the exact equilibrium command.
     blocks["last_command"] = (math.sqrt(weights.last_command) * command_maps[knots],
-                              math.sqrt(weights.last_command) * (problem.desired_command - u0))
+                              math.sqrt(weights.last_command) * (problem.desired_command - problem.initial_command))
+
+    return blocks, energy_scale
+
+
+def solve_horizon(problem: HorizonProblem, model: AffineModelSequence, knots: int,
+                  solver: str = DEFAULT_SOLVER, warm_start: np.ndarray | None = None) -> HorizonSolution:
+    """The optimal knot commands for a saccade of ``knots`` intervals (see module doc).
+
+    The decision variables are the knot increments, so the speed limit is a simple bound;
+    the tension, position and output rows are handed to the solver lazily
+    (:func:`_solve_with_lazy_outputs`), which returns the optimum of the full problem.
+    ``warm_start`` is a previous increment vector.
+    """
+    if knots < 1:
+        raise ValueError("a saccade needs at least one knot interval")
+    m = problem.inputs
+    weights, limits, h = problem.weights, problem.limits, problem.knot_period_s
+    size = m * knots
+    state_maps, state_offsets = _condense(problem, model, knots)
+    command_maps = _command_maps(knots, m, knots + problem.tail_knots)
+    u0 = problem.initial_command
+    blocks, energy_scale = _cost_blocks(problem, knots, state_maps, state_offsets, command_maps)
 
     matrix = np.vstack([b[0] for name, b in blocks.items() if name != "energy"])
     target = np.concatenate([b[1] for name, b in blocks.items() if name != "energy"])

@@ -477,28 +477,40 @@ def _torsion(report: Report, data: dict[str, Samples], options: Options) -> None
     cycles = []
     states = data.get(options.motor_states_topic)
     if states is not None and states.times.size > 2:
-        _, positions = joint_matrix(states, "position")
-        for k in motor_cycle_ends(states.times, positions, options.cycle_excursion, options.cycle_tolerance):
-            t_end = states.times[k]
-            truth_at = float(np.interp(t_end, t_truth, torsion_truth))
-            cycle = {"cycle": len(cycles) + 1, "time_s": float(t_end), "truth_torsion_deg": float(np.rad2deg(truth_at)),
-                     "estimates": {}}
-            for topic, (estimate, reference) in errors.items():
-                nearest = int(np.argmin(np.abs(estimate.times - t_end)))
-                t_seen = estimate.times[nearest]
-                if abs(t_seen - t_end) <= options.vision_match_s:  # error against the truth at the frame's time
-                    truth_seen = float(np.interp(t_seen, t_truth, torsion_truth)) - reference
-                    cycle["estimates"][topic] = {
-                        "time_s": float(t_seen), "torsion_deg": float(np.rad2deg(estimate.torsion[nearest])),
-                        "error_deg": float(np.rad2deg(estimate.torsion[nearest] - truth_seen))}
-            primary_match = cycle["estimates"].get(primary)
-            cycle["vision_error_deg"] = primary_match["error_deg"] if primary_match else None
-            cycles.append(cycle)
+        cycles = _torsion_at_cycle_ends(states, t_truth, torsion_truth, errors, primary, options)
         section["cycle_rule"] = {"excursion_rad": options.cycle_excursion, "tolerance_rad": options.cycle_tolerance}
     section["cycles"] = cycles
     report.sections["torsion"] = section
     report.plots["torsion"] = (t_truth, torsion_truth, [(e.topic, e.times, e.torsion + r) for e, r in errors.values()],
                                cycles)
+
+
+def _torsion_at_cycle_ends(states: Samples, t_truth, torsion_truth, errors: dict, primary: str,
+                           options: Options) -> list[dict]:
+    """At each motor cycle's end: the truth's torsion and each estimate's nearest sample and its error (deg).
+
+    ``errors`` maps a topic to (its estimate, the truth's torsion it is relative to); ``primary`` is the
+    topic whose error is the cycle's ``vision_error_deg``.
+    """
+    _, positions = joint_matrix(states, "position")
+    cycles = []
+    for k in motor_cycle_ends(states.times, positions, options.cycle_excursion, options.cycle_tolerance):
+        t_end = states.times[k]
+        truth_at = float(np.interp(t_end, t_truth, torsion_truth))
+        cycle = {"cycle": len(cycles) + 1, "time_s": float(t_end), "truth_torsion_deg": float(np.rad2deg(truth_at)),
+                 "estimates": {}}
+        for topic, (estimate, reference) in errors.items():
+            nearest = int(np.argmin(np.abs(estimate.times - t_end)))
+            t_seen = estimate.times[nearest]
+            if abs(t_seen - t_end) <= options.vision_match_s:  # error against the truth at the frame's time
+                truth_seen = float(np.interp(t_seen, t_truth, torsion_truth)) - reference
+                cycle["estimates"][topic] = {
+                    "time_s": float(t_seen), "torsion_deg": float(np.rad2deg(estimate.torsion[nearest])),
+                    "error_deg": float(np.rad2deg(estimate.torsion[nearest] - truth_seen))}
+        primary_match = cycle["estimates"].get(primary)
+        cycle["vision_error_deg"] = primary_match["error_deg"] if primary_match else None
+        cycles.append(cycle)
+    return cycles
 
 
 def _tension(report: Report, data: dict[str, Samples], options: Options, custom: dict) -> None:
