@@ -1,11 +1,9 @@
 """The eye camera and calibration panel description: geometry, provenance and validation."""
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from eye_description.camera import default_camera_file, load_camera_and_panel
 from eye_description.fields import DescriptionError
@@ -85,14 +83,6 @@ def test_panel_stays_in_view_over_30_degrees_of_rotation(camera_and_panel):
     assert np.all(0.5 * panel.size - np.abs(hits[:, :2]) > 0.1)
 
 
-def _write_modified(tmp_path: Path, change) -> Path:
-    data = yaml.safe_load(default_camera_file().read_text())
-    change(data)
-    path = tmp_path / "camera.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
-
-
 @pytest.mark.parametrize("change, field", [
     (lambda d: d["camera"].pop("focal_length"), "camera.focal_length"),
     (lambda d: d["camera"]["focal_length"].update(unit="mm"), "camera.focal_length.unit"),
@@ -105,7 +95,7 @@ def _write_modified(tmp_path: Path, change) -> Path:
     (lambda d: d["panel"]["markers"]["pitch"].update(value=0.02), "panel.markers.pitch.value"),
     (lambda d: d["panel"].update(position={"value": [-0.25, 0.0, 0.0], "unit": "m", "source": "x"}), "panel.position"),
 ])
-def test_bad_fields_are_named(tmp_path, change, field):
+def test_bad_fields_are_named(modified_yaml, change, field):
     with pytest.raises(DescriptionError) as raised:
-        load_camera_and_panel(_write_modified(tmp_path, change))
+        load_camera_and_panel(modified_yaml(default_camera_file(), change))
     assert raised.value.field_path == field

@@ -5,7 +5,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from eye_description.description import load_description, with_pulleys
 from eye_description.fields import DescriptionError
@@ -66,14 +65,6 @@ def test_every_value_has_a_source(description):
     assert "trochlea" in description.provenance["eye:geometry.muscles.SO.origin"].source
 
 
-def _broken_copy(tmp_path, mutate):
-    data = yaml.safe_load((CONFIG / "eye.yaml").read_text())
-    mutate(data)
-    path = tmp_path / "eye.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
-
-
 @pytest.mark.parametrize("mutate, field", [
     (lambda d: d["cables"].pop("stiffness"), "cables.stiffness"),
     (lambda d: d["cables"]["stiffness"].update(value=float("nan")), "cables.stiffness.value"),
@@ -88,9 +79,9 @@ def _broken_copy(tmp_path, mutate):
     (lambda d: d["pulleys"]["points"].update(XX=d["pulleys"]["points"]["LR"]), "pulleys.points"),
     (lambda d: d["pulleys"]["active_fraction"].update(value=1.5), "pulleys.active_fraction.value"),
 ])
-def test_bad_fields_are_named(tmp_path, mutate, field):
+def test_bad_fields_are_named(modified_yaml, mutate, field):
     with pytest.raises(DescriptionError) as error:
-        load_description(_broken_copy(tmp_path, mutate), with_camera=False)
+        load_description(modified_yaml(CONFIG / "eye.yaml", mutate), with_camera=False)
     assert error.value.field_path == field
 
 
@@ -100,9 +91,9 @@ def test_packaged_files_are_declared_in_setup():
     assert {p.name for p in CONFIG.glob("*.yaml")} >= {"eye.yaml", "motors.yaml", "nori_eye.yaml"}
 
 
-def test_primary_position_is_straight_ahead(description, tmp_path):
+def test_primary_position_is_straight_ahead(description, modified_yaml):
     np.testing.assert_array_equal(description.primary_direction, [1.0, 0.0, 0.0])
-    path = _broken_copy(tmp_path, lambda d: d["frames"]["primary_direction"].update(value=[1.0, 1.0, 0.0]))
+    path = modified_yaml(CONFIG / "eye.yaml", lambda d: d["frames"]["primary_direction"].update(value=[1.0, 1.0, 0.0]))
     with pytest.raises(DescriptionError) as error:
         load_description(path, with_camera=False)
     assert error.value.field_path == "frames.primary_direction"
