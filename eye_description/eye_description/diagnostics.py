@@ -13,9 +13,9 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.node import Node
 
+from .parameters import declare
 from .rate_monitor import ERROR, OK, RateReport
 
 #: Shortest interval between two log lines about one activity's rate, s.
@@ -30,15 +30,12 @@ def status(name: str, hardware_id: str, level: int, message: str, values: dict) 
 
 def declare_rate_thresholds(node: Node) -> tuple[float, float]:
     """Declare ``rate_warn_fraction`` and ``rate_error_fraction`` on ``node``; return (warn, error)."""
-    def declare(name: str, default: float, meaning: str) -> float:
-        descriptor = ParameterDescriptor(
-            description=f"achieved / configured rate below which a periodic activity reports {meaning} "
-                        f"on /diagnostics (fixed at start)", read_only=True,
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0, step=0.0)])
-        return float(node.declare_parameter(name, default, descriptor).value)
+    def threshold(name: str, default: float, meaning: str) -> float:
+        return float(declare(node, name, default, f"achieved / configured rate below which a periodic activity "
+                             f"reports {meaning} on /diagnostics (fixed at start)", (0.0, 1.0), read_only=True))
 
-    warn = declare("rate_warn_fraction", 0.9, "WARN")
-    error = declare("rate_error_fraction", 0.5, "ERROR")
+    warn = threshold("rate_warn_fraction", 0.9, "WARN")
+    error = threshold("rate_error_fraction", 0.5, "ERROR")
     if error > warn:
         raise ValueError(f"rate_error_fraction ({error}) must not exceed rate_warn_fraction ({warn})")
     return warn, error
