@@ -122,7 +122,8 @@ def single(args) -> dict:
 
 
 def random_saccade_pairs(planner: SaccadePlanner, count: int, min_amp_deg: float, max_amp_deg: float, seed: int):
-    """(start, start equilibrium, target direction) of the thesis's batch: :func:`~eye_controller.targets.random_saccades`."""
+    """(start, start equilibrium, target direction) of the thesis's batch
+    (:func:`~eye_controller.targets.random_saccades`)."""
     pairs = random_saccades(lambda orientation: planner.plant.equilibrium(orientation).feasible, count, min_amp_deg,
                             max_amp_deg, seed)
     return [(start, planner.plant.equilibrium(start), direction) for start, direction in pairs]

@@ -181,7 +181,8 @@ def _fick_eccentricity(orientation: Rotation) -> float:
 
 
 def random_saccades(feasible: Callable[[Rotation], bool], count: int, min_amp_deg: float, max_amp_deg: float,
-                    seed: int, eccentricity_deg: float = 30.0, max_tries: int = 200) -> list[tuple[Rotation, np.ndarray]]:
+                    seed: int, eccentricity_deg: float = 30.0,
+                    max_tries: int = 200) -> list[tuple[Rotation, np.ndarray]]:
     """Seeded random (start orientation, target direction) pairs of Listing's-law saccades (``eye-plan batch``).
 
     Each start has Fick angles uniform within ±``eccentricity_deg``; its saccade turns the gaze by an

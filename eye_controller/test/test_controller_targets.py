@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from eye_controller.targets import (TargetError, TorsionRule, checked_quaternion, direction_from_angles, random_saccades,
-                                   saccade_walk)
+from eye_controller.targets import (TargetError, TorsionRule, checked_quaternion, direction_from_angles,
+                                   random_saccades, saccade_walk)
 from eye_description.frames import as_gaze_angles, gaze_direction, torsion_from_listing
 
 angles = st.floats(min_value=-np.deg2rad(40), max_value=np.deg2rad(40))

@@ -58,7 +58,7 @@ def rodrigues_coefficients(angle2):
 
 
 def right_jacobian_inverse_coefficient(angle2):
-    """``c = 1/θ² − (1 + cos θ) / (2 θ sin θ)`` of ``J_r(φ)⁻¹ = I + ½ φ^ + c φ^²``, from ``angle2 = θ²``.
+    """``c = 1/θ² − (1 + cos θ) / (2 θ sin θ)`` of ``J_r(φ)⁻¹ = I + ½ φ^ + c φ^²``, from ``θ² = angle2``.
 
     An array or a Python float, as :func:`rodrigues_coefficients`; below θ = 1e-4 rad the series
     ``c = 1/12 + θ²/720`` (the closed form loses digits to cancellation there).
