@@ -9,7 +9,8 @@ import sys
 
 import pytest
 
-PROBE = ("import json, eye_controller.cli; from threadpoolctl import threadpool_info; "
+#: numpy's and scipy.linalg's OpenBLAS are the pools the planner's linear algebra runs on.
+PROBE = ("import json, numpy, scipy.linalg; from threadpoolctl import threadpool_info; "
          "from eye_controller.blas import limit_to_one_thread; limited = limit_to_one_thread(); "
          "print(json.dumps([limited, [pool['num_threads'] for pool in threadpool_info()]]))")
 
@@ -25,7 +26,7 @@ def _probe(**env) -> tuple[bool, list[int]]:
 
 def test_every_blas_pool_the_planner_loads_runs_one_thread():
     limited, threads = _probe()
-    assert limited and threads and all(count == 1 for count in threads)   # numpy's and scipy's OpenBLAS
+    assert limited and len(threads) >= 2 and all(count == 1 for count in threads)   # numpy's and scipy's
 
 
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="needs two cores to tell a user's 2 threads from the limit")
