@@ -15,20 +15,22 @@ spindle angles ``u`` (rad, :data:`~eye_description.frames.MUSCLES` order; positi
 
 Integrators
 -----------
-- :func:`step` — fixed-step Runge–Kutta–Munthe-Kaas of order 4 (RKMK4): the stages move on the
-  group by ``R_n exp(θ^)`` with ``θ̇ = J_r(θ)^{-1} ω``, so ``R`` only ever changes by products
-  with exact (Rodrigues) rotations and stays orthonormal to round-off. 1 kHz by default.
+- :func:`step` — fixed-step Runge–Kutta–Munthe-Kaas of order 4 (RKMK4,
+  :func:`eye_plant_sim.so3.rkmk4_step`): the stages move on the group by ``R_n exp(θ^)`` with
+  ``θ̇ = J_r(θ)^{-1} ω``, so ``R`` only ever changes by products with exact (Rodrigues) rotations
+  and stays orthonormal to round-off. 1 kHz by default.
   Batches: ``R (B, 3, 3)``, ``ω (B, 3)``, ``u (B, 6)``; for parameter sweeps the cable stiffness,
   damping and rest lengths may also be per-eye arrays ((B, 1), (B, 1), (B, 6)) in
-  :meth:`EyeModel.from_description` overrides. :class:`SingleEyeStepper` is the same step for one
-  eye with the 3-vector algebra on floats.
+  :meth:`EyeModel.from_description` overrides.
+- :class:`SingleEyeStepper` — the same scheme for one eye with the 3-vector algebra on floats: the
+  one second copy of RKMK4, kept because it is measured several times faster for one eye (its
+  docstring; ``eye-sim bench``; README, "Measured"), which is the plant node's 1 kHz loop.
 - :func:`simulate_reference` — scipy ``solve_ivp`` (DOP853, tight tolerances) on the quaternion and
   ω, for bounding the fixed step's error and checking energy conservation.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -187,19 +189,19 @@ class EyeModel:
             length[..., self._active], gradient[..., self._active, :] = self._active_paths(rotation)
         return length, gradient
 
-    def cable_state(self, rotation: np.ndarray, motor_rad: np.ndarray):
+    def cable_state(self, rotation: np.ndarray, spindle_rad: np.ndarray):
         """Lengths l (..., 6), stretches, tensions t (N) and length gradients g = ∂l/∂η (..., 6, 3)."""
         length, gradient = self.path_lengths(rotation)
-        stretch = length + self.spindle_radius_m * motor_rad - self.rest_length_m
+        stretch = length + self.spindle_radius_m * spindle_rad - self.rest_length_m
         tension = self.stiffness_n_per_m * np.maximum(stretch, 0.0)
         return length, stretch, tension, gradient
 
-    def tensions(self, rotation: np.ndarray, motor_rad: np.ndarray) -> np.ndarray:
-        return self.cable_state(rotation, np.asarray(motor_rad, dtype=float))[2]
+    def tensions(self, rotation: np.ndarray, spindle_rad: np.ndarray) -> np.ndarray:
+        return self.cable_state(rotation, np.asarray(spindle_rad, dtype=float))[2]
 
-    def cable_torque(self, rotation: np.ndarray, motor_rad: np.ndarray):
+    def cable_torque(self, rotation: np.ndarray, spindle_rad: np.ndarray):
         """Net cable torque (..., 3) in the eye frame, and the tensions (..., 6)."""
-        _, _, tension, gradient = self.cable_state(rotation, motor_rad)
+        _, _, tension, gradient = self.cable_state(rotation, spindle_rad)
         return -np.einsum("...m,...mi->...i", tension, gradient), tension
 
     def passive_torque(self, rotation: np.ndarray, omega: np.ndarray) -> np.ndarray:
@@ -208,9 +210,9 @@ class EyeModel:
             torque = torque - self.orbital_stiffness_n_m_per_rad * so3.log(rotation)
         return torque
 
-    def angular_acceleration(self, rotation, omega, motor_rad):
+    def angular_acceleration(self, rotation, omega, spindle_rad):
         """``ω̇`` (..., 3) and the tensions (..., 6) (paper 003 eq. 1)."""
-        cable, tension = self.cable_torque(rotation, motor_rad)
+        cable, tension = self.cable_torque(rotation, spindle_rad)
         torque = cable + self.passive_torque(rotation, omega)
         gyroscopic = so3.cross(omega, omega @ self.inertia.T)
         return (torque - gyroscopic) @ self.inertia_inverse.T, tension
@@ -218,9 +220,9 @@ class EyeModel:
     def kinetic_energy(self, omega: np.ndarray) -> np.ndarray:
         return 0.5 * np.einsum("...i,ij,...j->...", omega, self.inertia, omega)
 
-    def potential_energy(self, rotation: np.ndarray, motor_rad: np.ndarray) -> np.ndarray:
+    def potential_energy(self, rotation: np.ndarray, spindle_rad: np.ndarray) -> np.ndarray:
         """Elastic energy of the taut cables plus the passive orbital stiffness (J)."""
-        _, stretch, _, _ = self.cable_state(rotation, motor_rad)
+        _, stretch, _, _ = self.cable_state(rotation, spindle_rad)
         energy = 0.5 * self.stiffness_n_per_m * np.sum(np.maximum(stretch, 0.0) ** 2, axis=-1)
         if self.orbital_stiffness_n_m_per_rad:
             phi = so3.log(rotation)
@@ -228,39 +230,22 @@ class EyeModel:
         return energy
 
 
-def step(model: EyeModel, rotation: np.ndarray, omega: np.ndarray, motor_rad: np.ndarray, dt_s: float):
-    """One RKMK4 step of length ``dt_s`` with the motor angles held (zero-order hold).
+def step(model: EyeModel, rotation: np.ndarray, omega: np.ndarray, spindle_rad: np.ndarray, dt_s: float):
+    """One RKMK4 step (:func:`eye_plant_sim.so3.rkmk4_step`, state ω) of length ``dt_s`` with the
+    motor angles held (zero-order hold).
 
     Returns the new ``(rotation, omega, tensions)``; tensions are at the start of the step.
     """
-    half = 0.5 * dt_s
-    a1, tension = model.angular_acceleration(rotation, omega, motor_rad)
-    omega2 = omega + half * a1
-    theta2 = half * omega
-    k2 = so3.right_jacobian_inverse_apply(theta2, omega2)
-    a2, _ = model.angular_acceleration(rotation @ so3.exp(theta2), omega2, motor_rad)
-    omega3 = omega + half * a2
-    theta3 = half * k2
-    k3 = so3.right_jacobian_inverse_apply(theta3, omega3)
-    a3, _ = model.angular_acceleration(rotation @ so3.exp(theta3), omega3, motor_rad)
-    omega4 = omega + dt_s * a3
-    theta4 = dt_s * k3
-    k4 = so3.right_jacobian_inverse_apply(theta4, omega4)
-    a4, _ = model.angular_acceleration(rotation @ so3.exp(theta4), omega4, motor_rad)
-    theta = (dt_s / 6.0) * (omega + 2.0 * k2 + 2.0 * k3 + k4)
-    new_rotation = rotation @ so3.exp(theta)
-    new_omega = omega + (dt_s / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-    return new_rotation, new_omega, tension
+    def rates(stage_rotation, stage_omega):
+        acceleration, tension = model.angular_acceleration(stage_rotation, stage_omega, spindle_rad)
+        return stage_omega, acceleration, tension
+
+    return so3.rkmk4_step(rotation, omega, rates, dt_s)
 
 
 def _exp_floats(x: float, y: float, z: float) -> list[list[float]]:
     """Rodrigues' formula on plain floats (the single-eye fast path of :func:`so3.exp`)."""
-    angle2 = x * x + y * y + z * z
-    if angle2 < 1e-12:
-        a, b = 1.0 - angle2 / 6.0, 0.5 - angle2 / 24.0
-    else:
-        angle = math.sqrt(angle2)
-        a, b = math.sin(angle) / angle, (1.0 - math.cos(angle)) / angle2
+    a, b = so3.rodrigues_coefficients(x * x + y * y + z * z)
     return [[1.0 - b * (y * y + z * z), -a * z + b * x * y, a * y + b * x * z],
             [a * z + b * x * y, 1.0 - b * (x * x + z * z), -a * x + b * y * z],
             [-a * y + b * x * z, a * x + b * y * z, 1.0 - b * (x * x + y * y)]]
@@ -268,25 +253,11 @@ def _exp_floats(x: float, y: float, z: float) -> list[list[float]]:
 
 def _jr_inverse_floats(px, py, pz, vx, vy, vz):
     """``J_r(φ)^{-1} v`` on plain floats (the single-eye fast path of :func:`so3.right_jacobian_inverse_apply`)."""
-    angle2 = px * px + py * py + pz * pz
-    if angle2 < 1e-8:
-        coefficient = 1.0 / 12.0 + angle2 / 720.0
-    else:
-        angle = math.sqrt(angle2)
-        coefficient = 1.0 / angle2 - (1.0 + math.cos(angle)) / (2.0 * angle * math.sin(angle))
+    coefficient = so3.right_jacobian_inverse_coefficient(px * px + py * py + pz * pz)
     cx, cy, cz = py * vz - pz * vy, pz * vx - px * vz, px * vy - py * vx
     return (vx + 0.5 * cx + coefficient * (py * cz - pz * cy),
             vy + 0.5 * cy + coefficient * (pz * cx - px * cz),
             vz + 0.5 * cz + coefficient * (px * cy - py * cx))
-
-
-def _rodrigues_coefficients(x: float, y: float, z: float) -> tuple[float, float]:
-    """``a = sin θ / θ`` and ``b = (1 − cos θ) / θ²`` of Rodrigues' formula, on floats."""
-    angle2 = x * x + y * y + z * z
-    if angle2 < 1e-12:
-        return 1.0 - angle2 / 6.0, 0.5 - angle2 / 24.0
-    angle = math.sqrt(angle2)
-    return math.sin(angle) / angle, (1.0 - math.cos(angle)) / angle2
 
 
 #: I, the three generators [e_k]× and their products [e_k]×[e_l]×: exp(θ^) = I + a Σ θ_k [e_k]× + b Σ θ_k θ_l [e_k]×[e_l]×.
@@ -298,7 +269,8 @@ class SingleEyeStepper:
     """The RKMK4 step of :func:`step` for one eye, with the 3-vector algebra on plain floats.
 
     Numerically the same scheme as :func:`step` (tests hold them together); it exists because for a
-    single eye numpy's per-call overhead, not arithmetic, dominates (measured: about 4x faster).
+    single eye numpy's per-call overhead, not arithmetic, dominates: it measured several times faster
+    than :func:`step` on one eye (eye_plant_sim README, "Measured").
     The stage orientations ``R exp(θ^)`` enter the cable model only through the linear features
     ``L vec(R exp(θ^))`` (:class:`EyeModel`), and Rodrigues' formula is linear in 13 fixed matrices, so
     once per step the features of ``R`` times each of them are computed and every stage is one
@@ -345,51 +317,51 @@ class SingleEyeStepper:
         (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = self._inertia_inverse
         return (j00 * tx + j01 * ty + j02 * tz, j10 * tx + j11 * ty + j12 * tz, j20 * tx + j21 * ty + j22 * tz), stretch
 
-    def step(self, rotation: np.ndarray, omega, motor_rad, dt_s: float):
+    def step(self, rotation: np.ndarray, omega, spindle_rad, dt_s: float):
         """One RKMK4 step; returns ``(rotation, omega, tensions at the start)`` like :func:`step`."""
         if self._batch_scheme:
             return step(self.model, np.asarray(rotation, dtype=float), np.asarray(omega, dtype=float),
-                        np.asarray(motor_rad, dtype=float), dt_s)
-        offset = self._offset(motor_rad)
+                        np.asarray(spindle_rad, dtype=float), dt_s)
+        offset = self._offset(spindle_rad)
         rotation, (wx, wy, wz), stretch = self._step_floats(rotation, *np.asarray(omega, dtype=float).tolist(),
                                                             offset, dt_s)
         return rotation, np.array([wx, wy, wz]), self.model.stiffness_n_per_m * stretch
 
-    def advance(self, rotation: np.ndarray, omega, motor_rad, dt_s: float, n_steps: int):
+    def advance(self, rotation: np.ndarray, omega, spindle_rad, dt_s: float, n_steps: int):
         """``n_steps`` steps; returns ``(rotation, omega)`` (same result as calling :meth:`step` n
         times, with less per-step overhead).
 
-        ``motor_rad`` is (6,), held through every step, or (n_steps, 6), one set per step.
+        ``spindle_rad`` is (6,), held through every step, or (n_steps, 6), one set per step.
         """
-        offsets = self._offset(motor_rad)
+        offsets = self._offset(spindle_rad)
         if self._batch_scheme:
-            motors = np.broadcast_to(np.asarray(motor_rad, dtype=float), (n_steps, self.model.n_cables))
+            motors = np.broadcast_to(np.asarray(spindle_rad, dtype=float), (n_steps, self.model.n_cables))
             rotation, omega = np.asarray(rotation, dtype=float), np.asarray(omega, dtype=float)
             if offsets.ndim == 2 and offsets.shape[0] != n_steps:
-                raise ValueError(f"motor_rad has {offsets.shape[0]} rows for {n_steps} steps")
+                raise ValueError(f"spindle_rad has {offsets.shape[0]} rows for {n_steps} steps")
             for motor in motors:
                 rotation, omega, _ = step(self.model, rotation, omega, motor, dt_s)
             return rotation, omega
         if offsets.ndim == 1:
             offsets = np.broadcast_to(offsets, (n_steps, offsets.size))
         elif offsets.shape[0] != n_steps:
-            raise ValueError(f"motor_rad has {offsets.shape[0]} rows for {n_steps} steps")
+            raise ValueError(f"spindle_rad has {offsets.shape[0]} rows for {n_steps} steps")
         w = np.asarray(omega, dtype=float).tolist()
         for offset in offsets:
             rotation, w, _ = self._step_floats(rotation, *w, offset, dt_s)
         return rotation, np.array(w)
 
-    def _offset(self, motor_rad) -> np.ndarray:
+    def _offset(self, spindle_rad) -> np.ndarray:
         # The wrapped-path constant is folded into the offset (the general branch takes it back out).
         model = self.model
-        return model.spindle_radius_m * np.asarray(motor_rad, dtype=float) - model.rest_length_m + model._wrap_offset
+        return model.spindle_radius_m * np.asarray(spindle_rad, dtype=float) - model.rest_length_m + model._wrap_offset
 
     def _step_floats(self, rotation: np.ndarray, wx: float, wy: float, wz: float, offset: np.ndarray, dt_s: float):
         features = (rotation @ _EXP_BASIS).reshape(13, 9) @ self._linear_t       # (13, 24)
         passive = bool(self.model.orbital_stiffness_n_m_per_rad)
 
         def stage(x, y, z):
-            a, b = _rodrigues_coefficients(x, y, z)
+            a, b = so3.rodrigues_coefficients(x * x + y * y + z * z)
             ax, ay, az = a * x, a * y, a * z
             bx, by, bz = b * x, b * y, b * z
             coefficients = [1.0, ax, ay, az, bx * x, bx * y, bx * z, by * x, by * y, by * z, bz * x, bz * y, bz * z]
@@ -429,16 +401,16 @@ class Trajectory:
     rotation: np.ndarray
     omega: np.ndarray
     tension_n: np.ndarray
-    motor_rad: np.ndarray
+    spindle_rad: np.ndarray
 
 
-def _motor_schedule(motor_rad, time_s: float) -> np.ndarray:
-    return np.asarray(motor_rad(time_s) if callable(motor_rad) else motor_rad, dtype=float)
+def _spindle_schedule(spindle_rad, time_s: float) -> np.ndarray:
+    return np.asarray(spindle_rad(time_s) if callable(spindle_rad) else spindle_rad, dtype=float)
 
 
-def simulate(model: EyeModel, rotation0, omega0, motor_rad, duration_s: float, dt_s: float = 1e-3,
+def simulate(model: EyeModel, rotation0, omega0, spindle_rad, duration_s: float, dt_s: float = 1e-3,
              record_every: int = 1) -> Trajectory:
-    """Fixed-step (RKMK4) run; ``motor_rad`` is an array (held) or a function of time (sampled per step).
+    """Fixed-step (RKMK4) run; ``spindle_rad`` is an array (held) or a function of time (sampled per step).
 
     Works for one eye (``rotation0`` (3, 3)) or a batch (``(B, 3, 3)``); records every
     ``record_every``-th step and the last one.
@@ -447,7 +419,7 @@ def simulate(model: EyeModel, rotation0, omega0, motor_rad, duration_s: float, d
     n_steps = int(round(duration_s / dt_s))
     records = []
     for index in range(n_steps + 1):
-        u = _motor_schedule(motor_rad, index * dt_s)
+        u = _spindle_schedule(spindle_rad, index * dt_s)
         if index % record_every == 0 or index == n_steps:
             records.append((index * dt_s, rotation, omega, model.tensions(rotation, u), u))
         if index < n_steps:
@@ -456,11 +428,11 @@ def simulate(model: EyeModel, rotation0, omega0, motor_rad, duration_s: float, d
     return Trajectory(times, rotations, omegas, tensions, motors)
 
 
-def quaternion_state_derivative(model: EyeModel, y: np.ndarray, motor_rad: np.ndarray) -> np.ndarray:
+def quaternion_state_derivative(model: EyeModel, y: np.ndarray, spindle_rad: np.ndarray) -> np.ndarray:
     """d/dt of ``y = [q (x, y, z, w), ω]`` for the reference integrator: ``q̇ = ½ q ⊗ (ω, 0)``, eq. 1 for ω̇."""
     q = y[:4] / np.linalg.norm(y[:4])
     omega = y[4:]
-    acceleration, _ = model.angular_acceleration(Rotation.from_quat(q).as_matrix(), omega, motor_rad)
+    acceleration, _ = model.angular_acceleration(Rotation.from_quat(q).as_matrix(), omega, spindle_rad)
     x, yq, z, w = q
     wx, wy, wz = omega
     q_dot = 0.5 * np.array([w * wx + yq * wz - z * wy, w * wy + z * wx - x * wz,
@@ -468,18 +440,18 @@ def quaternion_state_derivative(model: EyeModel, y: np.ndarray, motor_rad: np.nd
     return np.concatenate([q_dot, acceleration])
 
 
-def simulate_reference(model: EyeModel, rotation0, omega0, motor_rad, duration_s: float,
+def simulate_reference(model: EyeModel, rotation0, omega0, spindle_rad, duration_s: float,
                        sample_times_s=None, rtol: float = 1e-11, atol: float = 1e-13,
                        max_step_s: float = np.inf) -> Trajectory:
     """High-accuracy reference for one eye: DOP853 on (quaternion, ω), quaternion renormalised on output.
 
-    ``motor_rad`` as for :func:`simulate`; a function of time is evaluated inside the integrator, so
+    ``spindle_rad`` as for :func:`simulate`; a function of time is evaluated inside the integrator, so
     give ``max_step_s`` no larger than its steps' spacing (or integrate piecewise) when it jumps.
     """
     quaternion0 = Rotation.from_matrix(np.asarray(rotation0, dtype=float)).as_quat()
 
     def rhs(t, y):
-        return quaternion_state_derivative(model, y, _motor_schedule(motor_rad, t))
+        return quaternion_state_derivative(model, y, _spindle_schedule(spindle_rad, t))
 
     if sample_times_s is None:
         sample_times_s = np.linspace(0.0, duration_s, 101)
@@ -490,7 +462,7 @@ def simulate_reference(model: EyeModel, rotation0, omega0, motor_rad, duration_s
     quaternions = solution.y[:4].T / np.linalg.norm(solution.y[:4].T, axis=1, keepdims=True)
     rotations = Rotation.from_quat(quaternions).as_matrix()
     omegas = solution.y[4:].T
-    motors = np.array([_motor_schedule(motor_rad, t) for t in solution.t])
+    motors = np.array([_spindle_schedule(spindle_rad, t) for t in solution.t])
     tensions = np.array([model.tensions(r, u) for r, u in zip(rotations, motors)])
     return Trajectory(solution.t, rotations, omegas, tensions, motors)
 
