@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import collections
 import math
-import math
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
