@@ -79,13 +79,13 @@ def test_a_silent_motors_nan_is_refused_by_the_planner_and_the_plant_which_keep_
         finite[SR] = 0.0  # the reading as it was the cycle before SR fell silent
         spin_until(lambda: states.get_subscription_count() >= 2, "the planner's and the plant's subscriptions")
         send(finite, [0.0] * 6)
-        spin_until(lambda: planner._motor_positions is not None and plant.simulation.counters.accepted >= 1,
+        spin_until(lambda: planner._spindle_rad is not None and plant.simulation.counters.accepted >= 1,
                    "the finite reading taken by both")
         send(silent.position_rad, silent.velocity_rad_s)
         spin_until(lambda: planner.counts["bad_input"] == 1 and plant.simulation.counters.dropped["non_finite"] == 1,
                    "the NaN reading dropped and counted by both")
-        np.testing.assert_array_equal(planner._motor_positions, finite)  # the plans' start: the last finite angles
-        np.testing.assert_array_equal(plant.simulation.motor_rad, finite)  # the eye: driven by the last finite ones
+        np.testing.assert_array_equal(planner._spindle_rad, finite)  # the plans' start: the last finite angles
+        np.testing.assert_array_equal(plant.simulation.spindle_rad, finite)  # the eye: driven by the last finite ones
         logged = capfd.readouterr().err
         assert "dropped eye/motor_states: position not finite for SR nan" in logged, logged
         assert "dropped eye/motor_states sample (non_finite: not finite: SR (position nan, velocity nan)" in logged
