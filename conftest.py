@@ -2,7 +2,9 @@
 
 DDS isolation: each pytest session picks a random ``ROS_DOMAIN_ID`` and keeps
 discovery on localhost, before anything imports rclpy, so two test runs on one
-machine never see each other's topics. Child processes inherit both.
+machine never see each other's topics. Child processes inherit both. Under
+pytest-xdist the run's workers share one random base and take domains
+:data:`DOMAINS_PER_WORKER` apart (eye-demo also uses the next domain, for Nori's graph).
 """
 
 from __future__ import annotations
@@ -19,7 +21,19 @@ import pytest
 
 from eye_bringup.graph import resolve_executable
 
-os.environ["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 100))
+#: Domains each test process may use: its own and the next (eye-demo runs Nori's graph there).
+DOMAINS_PER_WORKER = 2
+
+
+def _session_domain_id() -> int:
+    """A random domain in 1..100, or under xdist the run's random base plus this worker's offset."""
+    worker, run = os.environ.get("PYTEST_XDIST_WORKER"), os.environ.get("PYTEST_XDIST_TESTRUNUID")
+    if worker is None or run is None:
+        return random.SystemRandom().randint(1, 100)
+    return 1 + int(run, 16) % 90 + DOMAINS_PER_WORKER * int(worker.removeprefix("gw"))
+
+
+os.environ["ROS_DOMAIN_ID"] = str(_session_domain_id())
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "0")
 os.environ["PYTHONUNBUFFERED"] = "1"
