@@ -35,7 +35,10 @@ def test_driver_fake_bus_and_plant_follow_an_inverse_statics_command(ros_run):
     node.create_subscription(JointState, "eye/angles", angles.append, 50)
     node.create_subscription(JointState, "eye/motor_states", states.append, 50)
     commands = node.create_publisher(JointState, "eye/motor_commands", 10)
-    driver = ros_run("eye_dynamixel_driver", "dynamixel_driver")
+    # Without the tension monitor: it assumes the bus cycles at its rate, and this real-time graph starves on a
+    # loaded machine (a CI run: 28 Hz of 200 Hz, and a latched over-tension on MR at startup). The monitor is
+    # tested in test_dynamixel_safety; this test is about the loop.
+    driver = ros_run("eye_dynamixel_driver", "dynamixel_driver", "--ros-args", "-p", "tension_monitor:=false")
     plant = ros_run("eye_plant_sim", "plant_sim")
     try:
         deadline = time.monotonic() + 90.0
