@@ -321,6 +321,15 @@ class Conductor(Node):
         that has not heard the plant yet (it would refuse it as ``invalid_start``)."""
         self._spin(lambda: self.planner_ready, timeout_s, "the planner to receive the eye state")
 
+        def planner_hears_targets() -> bool:  # DDS matches the two ends apart: this writer has to match its reader
+            readers = self.get_subscriptions_info_by_topic(self.targets.topic_name)
+            return (any(r.node_name == "saccade_planner" for r in readers)
+                    and self.targets.get_subscription_count() >= len(readers))
+
+        self._spin(planner_hears_targets, timeout_s, "the planner's eye/target subscription to match")
+        settled = time.monotonic() + DDS_MATCH_SETTLE_S
+        self._spin(lambda: time.monotonic() >= settled, timeout_s, "the planner's reader to match")
+
     def fresh_torsions_deg(self) -> tuple[float, float]:
         """(truth, vision) torsion about the line of sight relative to Listing's law, deg, of one instant.
 
