@@ -11,12 +11,12 @@
   <exec_depend>eye_plant_sim</exec_depend>
   <exec_depend>eye_controller</exec_depend>
   <exec_depend>eye_vision</exec_depend>
+  <!-- the register units and the current register's 2.69 mA of the XM430 (eye_dynamixel_driver.units) -->
+  <exec_depend>eye_dynamixel_driver</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-opencv</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
   <!-- eye-calibrate fit BAG reads rosbag2 bags with the rosbags library (pip; pinned in requirements.txt). -->
-  <exec_depend>python3-rosbags</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

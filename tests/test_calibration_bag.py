@@ -25,26 +25,29 @@ def _write_bag(path, recording: Recording, joint_order):
         def header(t, frame):
             return Header(stamp=Time(sec=int(t), nanosec=int(round((t - int(t)) * 1e9))), frame_id=frame)
 
+        def write_message(topic, timestamp_ns, message):
+            writer.write(topic, timestamp_ns, writer.typestore.serialize_cdr(message, message.__msgtype__))
+
         for topic, msgtype in ((MOTOR_STATES, "sensor_msgs/msg/JointState"),
                                (VISION_ORIENTATION, "geometry_msgs/msg/QuaternionStamped"),
                                (PANEL_POSE, "geometry_msgs/msg/PoseStamped")):
             writer.add_topic(topic, msgtype, [make_qos()])
         order = [recording.joint_names.index(name) for name in joint_order]
-        for t, position, current in zip(recording.motor_times_s, recording.motor_rad, recording.current_a):
+        for t, position, current in zip(recording.motor_times_s, recording.spindle_rad, recording.current_a):
             message = types["sensor_msgs/msg/JointState"](header=header(t, ""), name=list(joint_order),
                                                           position=position[order], velocity=np.zeros(6),
                                                           effort=current[order])
-            writer.write_message(MOTOR_STATES, int(t * 1e9), message)
+            write_message(MOTOR_STATES, int(t * 1e9), message)
         Quaternion, Point, Pose = (types[f"geometry_msgs/msg/{name}"] for name in ("Quaternion", "Point", "Pose"))
         for t, rotation, centre in zip(recording.vision_times_s, recording.vision_rotations,
                                        recording.camera_in_panel_m):
             x, y, z, w = Rotation.from_matrix(rotation).as_quat()
-            writer.write_message(VISION_ORIENTATION, int(t * 1e9), types["geometry_msgs/msg/QuaternionStamped"](
+            write_message(VISION_ORIENTATION, int(t * 1e9), types["geometry_msgs/msg/QuaternionStamped"](
                 header=header(t, "head"), quaternion=Quaternion(x=x, y=y, z=z, w=w)))
             # The panel in the camera whose centre is ``centre`` in the panel frame: R_cp = I, t_cp = −centre.
             pose = Pose(position=Point(x=-centre[0], y=-centre[1], z=-centre[2]),
                         orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
-            writer.write_message(PANEL_POSE, int(t * 1e9), types["geometry_msgs/msg/PoseStamped"](
+            write_message(PANEL_POSE, int(t * 1e9), types["geometry_msgs/msg/PoseStamped"](
                 header=header(t, "eye_camera_optical"), pose=pose))
 
 
@@ -54,7 +57,7 @@ def test_a_calibration_bag_reads_back_as_the_recording(tmp_path):
     _write_bag(tmp_path / "calibration", recording, joint_order)
     read = recording_from_bag(tmp_path / "calibration")
     np.testing.assert_allclose(read.motor_times_s, recording.motor_times_s, atol=1e-9)
-    np.testing.assert_allclose(read.motor_rad, recording.motor_rad)
+    np.testing.assert_allclose(read.spindle_rad, recording.spindle_rad)
     np.testing.assert_allclose(read.current_a, recording.current_a)
     np.testing.assert_allclose(read.vision_times_s, recording.vision_times_s, atol=1e-9)
     np.testing.assert_allclose(read.vision_rotations, recording.vision_rotations, atol=1e-12)

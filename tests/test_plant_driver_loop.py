@@ -35,13 +35,16 @@ def test_driver_fake_bus_and_plant_follow_an_inverse_statics_command(ros_run):
     node.create_subscription(JointState, "eye/angles", angles.append, 50)
     node.create_subscription(JointState, "eye/motor_states", states.append, 50)
     commands = node.create_publisher(JointState, "eye/motor_commands", 10)
-    driver = ros_run("eye_dynamixel_driver", "dynamixel_driver")
+    # Without the tension monitor: it assumes the bus cycles at its rate, and this real-time graph starves on a
+    # loaded machine (a CI run: 28 Hz of 200 Hz, and a latched over-tension on MR at startup). The monitor is
+    # tested in test_dynamixel_safety; this test is about the loop.
+    driver = ros_run("eye_dynamixel_driver", "dynamixel_driver", "--ros-args", "-p", "tension_monitor:=false")
     plant = ros_run("eye_plant_sim", "plant_sim")
     try:
         deadline = time.monotonic() + 90.0
         reached = False
         while time.monotonic() < deadline and not reached:
-            commands.publish(JointState(name=list(MUSCLES), position=target.motor_positions_rad.tolist()))
+            commands.publish(JointState(name=list(MUSCLES), position=target.spindle_rad.tolist()))
             end = time.monotonic() + 0.2
             while time.monotonic() < end:
                 executor.spin_once(timeout_sec=0.02)
@@ -52,7 +55,7 @@ def test_driver_fake_bus_and_plant_follow_an_inverse_statics_command(ros_run):
         by_name = dict(zip(states[-1].name, states[-1].position))
         motors = np.array([by_name[m] for m in MUSCLES])
         # The fake servos hold the command to within their P-loop droop under the cables' load.
-        assert np.abs(motors - target.motor_positions_rad).max() < 0.01
+        assert np.abs(motors - target.spindle_rad).max() < 0.01
     finally:
         node.destroy_node()
         context.try_shutdown()

@@ -41,7 +41,7 @@ def _stamp(header) -> float:
 
 def recording_from_bag(path: str | Path) -> Recording:
     """Read the calibration's streams from the bag at ``path`` (module doc)."""
-    motor_times, motor_rad, current_a = [], [], []
+    motor_times, spindle_rad, current_a = [], [], []
     orientations: dict[float, np.ndarray] = {}
     panel_poses: dict[float, tuple[np.ndarray, np.ndarray]] = {}
     command_times, commands = [], []
@@ -61,7 +61,7 @@ def recording_from_bag(path: str | Path) -> Recording:
             if connection.topic == MOTOR_STATES:
                 order = [list(message.name).index(m) for m in MUSCLES]
                 motor_times.append(_stamp(message.header))
-                motor_rad.append(np.asarray(message.position)[order])
+                spindle_rad.append(np.asarray(message.position)[order])
                 current_a.append(np.asarray(message.effort)[order])
             elif connection.topic == VISION_ORIENTATION:
                 q = message.quaternion
@@ -83,7 +83,7 @@ def recording_from_bag(path: str | Path) -> Recording:
     if not motor_times or not stamps:
         raise CalibrationError(f"{path}: no motor states or no vision frames with both orientation and panel pose")
     motor_order = np.argsort(motor_times)
-    return Recording(np.array(motor_times)[motor_order], np.array(motor_rad)[motor_order],
+    return Recording(np.array(motor_times)[motor_order], np.array(spindle_rad)[motor_order],
                      np.array(current_a)[motor_order], np.array(stamps),
                      np.array([orientations[t] for t in stamps]),
                      np.array([camera_in_panel(*panel_poses[t]) for t in stamps]),

@@ -146,7 +146,7 @@ def calibration_from(x: np.ndarray, parameters: list[FitParameter], prior: Calib
 class _Posture:
     """The static fit's view of the settled postures (stacked arrays)."""
 
-    motor_rad: np.ndarray
+    spindle_rad: np.ndarray
     current_a: np.ndarray
     vision_rotations: np.ndarray
     camera_in_panel_m: np.ndarray
@@ -154,7 +154,7 @@ class _Posture:
 
     @classmethod
     def stack(cls, postures: list[SettledPosture]) -> "_Posture":
-        return cls(np.array([p.motor_rad for p in postures]), np.array([p.current_a for p in postures]),
+        return cls(np.array([p.spindle_rad for p in postures]), np.array([p.current_a for p in postures]),
                    np.array([p.vision_rotation for p in postures]), np.array([p.camera_in_panel_m for p in postures]),
                    np.array([p.approach for p in postures]))
 
@@ -187,10 +187,10 @@ class StaticResiduals:
         """Rest orientations (P, 3, 3), model tensions (P, 6), the vision's report and camera centres."""
         description = apply_calibration(self.nominal, calibration)
         model = EyeModel.from_description(description)
-        rotations, _ = rest_orientation(model, self.data.motor_rad,
+        rotations, _ = rest_orientation(model, self.data.spindle_rad,
                                         self.vision.true_orientation(self.data.vision_rotations, calibration)
                                         if start is None else start)
-        tensions = model.tensions(rotations, self.data.motor_rad)
+        tensions = model.tensions(rotations, self.data.spindle_rad)
         reported, centres = self.vision.predict(rotations, calibration.value("camera.mount_rotation"),
                                                 calibration.value("panel.rotation_correction"),
                                                 calibration.value("panel.position_correction"))
@@ -307,8 +307,8 @@ class DynamicResiduals:
         self.vision = VisionModel(nominal.camera, nominal.panel)
         self.steps = max(int(math.ceil(t.motor_times_s[-1] / dt_s)) for t in transients) + 1
         grid = np.arange(self.steps) * dt_s
-        self.spindles = np.stack([np.column_stack([np.interp(grid, t.motor_times_s, t.motor_rad[:, m])
-                                                   for m in range(t.motor_rad.shape[1])]) for t in transients])
+        self.spindles = np.stack([np.column_stack([np.interp(grid, t.motor_times_s, t.spindle_rad[:, m])
+                                                   for m in range(t.spindle_rad.shape[1])]) for t in transients])
         self.start = start_rotations
         self.frame_steps = [np.minimum(np.round(t.vision_times_s / dt_s).astype(int), self.steps - 1)
                             for t in transients]

@@ -110,7 +110,7 @@ def posture_set(nominal: EyeDescription, prior: Calibration, config: PostureSetC
                                False))
             twin = solve_equilibrium(cocontraction, rotation)
             if twin.feasible and config.cocontraction > 1.0:
-                candidates.append((rotation.as_matrix(), (h, v, torsion), twin.motor_positions_rad, twin.tensions_n,
+                candidates.append((rotation.as_matrix(), (h, v, torsion), twin.spindle_rad, twin.tensions_n,
                                    True))
     rotations, angles, spindles, tensions, cocontracted = (np.array(column) for column in zip(*candidates))
     safe = _safe_for_the_uncertainty(plant, rotations, spindles, tensions, config)

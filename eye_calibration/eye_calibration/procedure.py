@@ -103,11 +103,11 @@ def record_offline(robot: EyeDescription, nominal: EyeDescription, schedule: Sch
     times = step_numbers * dt
     driver = np.flatnonzero(step_numbers % int(round(1.0 / (config.driver_rate_hz * dt))) == 0)
     sensor_gain = nominal_current_to_tension(nominal) / _robot_current_to_tension(robot, nominal)
-    motor_rad = units.position_to_rad(units.rad_to_position(pick["reached"][driver]))
+    spindle_rad = units.position_to_rad(units.rad_to_position(pick["reached"][driver]))
     current_a = units.current_to_a(units.a_to_current(pick["currents"][driver] * sensor_gain))
     vision_times, vision_rotations, camera_positions = _camera(robot, nominal, times, pick["rotations"],
                                                                _frame_times(schedule, config), config)
-    return Recording(times[driver], motor_rad, current_a, vision_times, vision_rotations, camera_positions,
+    return Recording(times[driver], spindle_rad, current_a, vision_times, vision_rotations, camera_positions,
                      schedule.knot_times_s, schedule.knot_commands_rad)
 
 

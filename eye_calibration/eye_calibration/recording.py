@@ -35,7 +35,7 @@ class Recording:
     """Raw streams of a calibration run (module doc); times in s on one clock."""
 
     motor_times_s: np.ndarray          # (N,)
-    motor_rad: np.ndarray              # (N, 6)
+    spindle_rad: np.ndarray              # (N, 6)
     current_a: np.ndarray              # (N, 6)
     vision_times_s: np.ndarray         # (F,)
     vision_rotations: np.ndarray       # (F, 3, 3) eye in head, as reported
@@ -67,7 +67,7 @@ class SettledPosture:
     """One held posture, averaged over its settled window."""
 
     window_s: tuple[float, float]
-    motor_rad: np.ndarray              # (6,)
+    spindle_rad: np.ndarray              # (6,)
     current_a: np.ndarray              # (6,)
     vision_rotation: np.ndarray        # (3, 3)
     camera_in_panel_m: np.ndarray      # (3,)
@@ -83,7 +83,7 @@ class Transient:
     target: int                        # index of the posture it settles into
     start_s: float
     motor_times_s: np.ndarray          # (K,) from the start
-    motor_rad: np.ndarray              # (K, 6)
+    spindle_rad: np.ndarray              # (K, 6)
     vision_times_s: np.ndarray         # (M,) from the start
     vision_rotations: np.ndarray       # (M, 3, 3)
 
@@ -125,7 +125,7 @@ def _approach(positions: np.ndarray, distance: float) -> np.ndarray:
 
 def extract(recording: Recording, rad_per_pulse: float, config: ExtractionConfig = ExtractionConfig()):
     """The settled postures and the transients between them (module doc)."""
-    times, positions = recording.motor_times_s, recording.motor_rad
+    times, positions = recording.motor_times_s, recording.spindle_rad
     postures: list[SettledPosture] = []
     stretch_starts: list[float] = []
     for a, b in _still_stretches(times, positions, config.still_pulses * rad_per_pulse):

@@ -81,7 +81,7 @@ def test_the_static_fit_recovers_a_perturbed_robot_within_its_intervals(descript
     believed = EyeModel.from_description(apply_calibration(description, result.calibration))
     robot = EyeModel.from_description(apply_calibration(description, truth))
     nominal = EyeModel.from_description(description)
-    commands = np.array([p.motor_rad for p in postures])
+    commands = np.array([p.spindle_rad for p in postures])
     start = np.stack([p.vision_rotation for p in postures])
     true_rest, _ = rest_orientation(robot, commands, start)
 

@@ -50,7 +50,7 @@ class ExecutedRun:
     angular_velocity_rad_s: np.ndarray  # (K, 3) body frame
     tensions_n: np.ndarray       # (K, 6)
     commands_rad: np.ndarray     # (K, 6) goal positions sent
-    motor_rad: np.ndarray        # (K, 6) spindle angles reached (encoder frame)
+    spindle_rad: np.ndarray        # (K, 6) spindle angles reached (encoder frame)
     motor_current_a: np.ndarray | None = None   # (K, 6) motor currents
 
 
@@ -75,19 +75,19 @@ class PlantBatch:
             self._advance(held)
 
     @property
-    def motor_rad(self) -> np.ndarray:
+    def spindle_rad(self) -> np.ndarray:
         """Spindle angles (B, 6), rad (encoder frame)."""
         return self.motors.position_rad.reshape(self.size, self.n_motors)
 
     def _current_tensions(self) -> np.ndarray:
-        return self.plant.model.tensions(self.rotation, self.motor_rad)
+        return self.plant.model.tensions(self.rotation, self.spindle_rad)
 
     def _advance(self, goal: np.ndarray) -> None:
         """One step: the motors under the cables' load, then the eye on the spindles they reach."""
         plant = self.plant
         self.motors.step(plant.dt_s, mode=OperatingMode.POSITION, torque_enabled=True, goal_position_rad=goal.ravel(),
                          load_torque_nm=self._tensions.ravel() * plant.model.spindle_radius_m)
-        spindle = self.motor_rad
+        spindle = self.spindle_rad
         if self._single is not None:
             rotation, omega, _ = self._single.step(self.rotation[0], self.omega[0], spindle[0], plant.dt_s)
             self.rotation, self.omega = np.asarray(rotation)[None], omega[None]
@@ -109,7 +109,7 @@ class PlantBatch:
                "currents": np.empty(shape6)}
         for index in range(count):
             out["rotations"][:, index], out["omegas"][:, index] = self.rotation, self.omega
-            out["tensions"][:, index], out["reached"][:, index] = self._tensions, self.motor_rad
+            out["tensions"][:, index], out["reached"][:, index] = self._tensions, self.spindle_rad
             out["currents"][:, index] = self.motors.current_a.reshape(self.size, self.n_motors)
             self._advance(goals[:, index])
         return out

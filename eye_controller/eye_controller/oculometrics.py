@@ -11,7 +11,7 @@ quaternion arrays ``(N, 4)`` in scalar-last ``(x, y, z, w)`` order, the order of
 the ``as_dict`` methods add the ``_deg`` / ``_dps`` / ``_ms`` keys that reports use.
 
 Definitions (paper 001, the thesis, section "Main Sequence"; human figures in
-``/work/shared/reference/oculomotor.md``):
+``../shared/reference/oculomotor.md``, relative to the repository):
 
 - **Angular speed** ``|ω(t_k)|``: the rotation angle between the neighbouring
   samples divided by their time span, ``|rotvec(R_{k+1} R_{k-1}^T)| / (t_{k+1} - t_{k-1})``
@@ -19,8 +19,8 @@ Definitions (paper 001, the thesis, section "Main Sequence"; human figures in
   same in head and eye coordinates, and includes torsional velocity.
 - **Saccade detection** (two thresholds, the usual velocity criterion): a saccade is
   a maximal stretch in which the speed stays at or above ``boundary_threshold``
-  and that contains at least one sample at or above ``detection_threshold``
-  (default 30 °/s and 5 °/s). Its **onset** and **offset** are the crossings of
+  (default 5 °/s) and that contains at least one sample at or above
+  ``detection_threshold`` (default 30 °/s). Its **onset** and **offset** are the crossings of
   ``boundary_threshold``, linearly interpolated between samples. Candidates closer
   than ``min_interval`` are merged; those shorter than ``min_duration`` or smaller
   than ``min_amplitude`` are dropped.
@@ -438,7 +438,10 @@ def _plane_fits(rotvec: np.ndarray):
     """Total-least-squares planes through rotation vectors (..., n, 3): unit normals toward +x (..., 3),
     offsets (...), RMS distances (...), and whether the points span less than a plane (...)."""
     centre = rotvec.mean(axis=-2)
-    _, singular, vt = np.linalg.svd(rotvec - centre[..., None, :], full_matrices=False)
+    centred = rotvec - centre[..., None, :]
+    if centred.shape[-2] < 3:  # e.g. a jackknife of three: zero rows leave the directions as they are
+        centred = np.concatenate([centred, np.zeros(centred.shape[:-2] + (3 - centred.shape[-2], 3))], axis=-2)
+    _, singular, vt = np.linalg.svd(centred, full_matrices=False)
     degenerate = singular[..., 1] <= 1e-12 * np.maximum(singular[..., 0], 1e-300)
     normal = np.where((vt[..., 2, :] @ _X >= 0)[..., None], vt[..., 2, :], -vt[..., 2, :])
     offset = np.einsum("...i,...i->...", centre, normal)

@@ -15,7 +15,7 @@ Pipeline of :meth:`SaccadePlanner.plan` (paper 001 §III.E with the issue's fixe
    exact equilibria at ``s_j`` along it (the two ends and, for longer paths, points every
    8° or less between). Each local model
    is moved into one global chart, ``x = [η, ω, motor states]`` with ``R = R₀ exp(η^)``,
-   by ``ξ_η ≈ J_r(η_j)(η − η_j)`` (the right Jacobian of SO(3), derived here), and
+   by ``ξ_η ≈ J_r(η_j)(η − η_j)`` (:func:`eye_plant_sim.so3.right_jacobian`), and
    discretised by first-order hold at the knot period. The model of each knot
    interval blends the two neighbouring points by the path progress
    ``s = η·η_g/|η_g|²``; the progress is guessed as a minimum-jerk profile delayed by
@@ -44,10 +44,19 @@ from scipy.spatial.transform import Rotation
 
 from eye_controller.optimal_control import (AffineModelSequence, CommandLimits, CostWeights, HorizonProblem,
                                             HorizonSolution, first_order_hold, search_duration, solve_horizon)
-from eye_controller.plant_models import Equilibrium, OperatingPoint, PlantModels
+from eye_controller.plant_models import HeldEquilibrium, OperatingPoint, PlantModels
 from eye_controller.qp import DEFAULT_SOLVER, SOLVERS
 from eye_controller.targets import TargetError, TorsionRule
 from eye_plant_sim import so3
+
+#: Distance below which the eye counts as resting at the previous plan's target, rad
+#: (:meth:`SaccadePlanner.resting_start`).
+SAME_ORIENTATION_RAD = float(np.deg2rad(0.5))
+
+
+class UnsafeTrajectory(ValueError):
+    """A trajectory that would leave the motors' position or speed limits (the message says by how much)."""
+
 
 #: Why a target can be refused (the ``reason`` of a refused :class:`SaccadePlan`).
 REFUSAL_REASONS: dict[str, str] = {
@@ -166,6 +175,24 @@ class SaccadePlan:
         times = np.append(times, self.duration_s) if times[-1] < self.duration_s - 1e-12 else times
         return times, self.command_at(times)
 
+    def knots_from(self, spindle_rad: np.ndarray | None, speed_max_rad_s: np.ndarray,
+                   period_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """The knots (times s, commands rad) to send when the spindles are at ``spindle_rad`` (rad, or None).
+
+        When the spindles are away from the first command, a straight transfer from them comes first:
+        every motor at most ``speed_max_rad_s``, its duration rounded up to whole ``period_s``, so no
+        command ever jumps; the plan's knots follow, shifted by it. Transfers below 1 ms are left out.
+        """
+        times, commands = self.knot_times_s, self.knot_commands_rad
+        if spindle_rad is None:
+            return times, commands
+        spindle_rad = np.asarray(spindle_rad, dtype=float)
+        transfer = float(np.max(np.abs(commands[0] - spindle_rad) / speed_max_rad_s))
+        if transfer <= 1e-3:
+            return times, commands
+        transfer = period_s * math.ceil(transfer / period_s)
+        return np.concatenate([[0.0], times + transfer]), np.vstack([spindle_rad, commands])
+
     def summary(self) -> dict:
         """A JSON-ready summary (degrees where labelled)."""
         if not self.accepted:
@@ -182,20 +209,6 @@ def refusal(reason: str, detail: str, plan_time_s: float = 0.0, **fields) -> Sac
     if reason not in REFUSAL_REASONS:
         raise ValueError(f"unknown refusal reason {reason!r}")
     return SaccadePlan(False, reason, detail or REFUSAL_REASONS[reason], plan_time_s=plan_time_s, **fields)
-
-
-def right_jacobian(phi: np.ndarray) -> np.ndarray:
-    """``J_r(φ)`` of SO(3) (3×3): ``exp(φ + δ) ≈ exp(φ) exp((J_r δ)^)``.
-
-    ``J_r = I − (1 − cos θ)/θ² φ^ + (θ − sin θ)/θ³ φ^²`` (the inverse of the plant's ``J_r⁻¹``).
-    """
-    phi = np.asarray(phi, dtype=float)
-    angle = float(np.linalg.norm(phi))
-    skew = so3.hat(phi)
-    if angle < 1e-4:
-        return np.eye(3) - 0.5 * skew + skew @ skew / 6.0
-    return (np.eye(3) - (1.0 - np.cos(angle)) / angle ** 2 * skew
-            + (angle - np.sin(angle)) / angle ** 3 * skew @ skew)
 
 
 @dataclass(frozen=True)
@@ -215,7 +228,7 @@ class _GlobalPoint:
 def _to_global(point: OperatingPoint, eta: np.ndarray, progress: float, period_s: float) -> _GlobalPoint:
     n = point.a.shape[0]
     chart, chart_inverse = np.eye(n), np.eye(n)
-    chart[:3, :3] = right_jacobian(eta)               # local ξ_η = J_r(η_j)(η − η_j)
+    chart[:3, :3] = so3.right_jacobian(eta)           # local ξ_η = J_r(η_j)(η − η_j)
     chart_inverse[:3, :3] = so3.right_jacobian_inverse(eta)
     phi, gamma0, gamma1 = first_order_hold(point.a, point.b, period_s)
     transition = chart_inverse @ phi @ chart
@@ -342,7 +355,8 @@ class SaccadePlanner:
                                     self.config.tension_margin_n)
 
     # -- public API -------------------------------------------------------------------------------
-    def plan_gaze(self, direction_head, start: Rotation, start_equilibrium: Equilibrium | None = None) -> SaccadePlan:
+    def plan_gaze(self, direction_head, start: Rotation,
+                  start_equilibrium: HeldEquilibrium | None = None) -> SaccadePlan:
         """Plan to a gaze direction with the configured torsion rule (``free``: the planner picks the torsion)."""
         clock = time.perf_counter()
         rule = self.config.torsion
@@ -354,7 +368,7 @@ class SaccadePlanner:
             return refusal("invalid_target", str(error), time.perf_counter() - clock)
         return self.plan(target, start, start_equilibrium, _clock=clock)
 
-    def plan(self, target: Rotation, start: Rotation, start_equilibrium: Equilibrium | None = None,
+    def plan(self, target: Rotation, start: Rotation, start_equilibrium: HeldEquilibrium | None = None,
              _clock: float | None = None) -> SaccadePlan:
         """Plan from ``start`` (at rest, holding ``start_equilibrium`` if given) to the orientation ``target``."""
         clock = time.perf_counter() if _clock is None else _clock
@@ -369,8 +383,27 @@ class SaccadePlanner:
                                start=start, target=target)
         return self._plan_between(start, start_equilibrium, target, target_equilibrium, clock)
 
+    def resting_start(self, start: Rotation, last_target: HeldEquilibrium | None
+                      ) -> tuple[Rotation, HeldEquilibrium | None]:
+        """The start to plan from: the last target's equilibrium when the eye rests within
+        :data:`SAME_ORIENTATION_RAD` of it (its exact orientation and held command), else ``start``
+        with no equilibrium (the planner solves it)."""
+        if last_target is not None and (last_target.rotation.inv() * start).magnitude() < SAME_ORIENTATION_RAD:
+            return last_target.rotation, last_target
+        return start, None
+
+    def trajectory(self, plan: SaccadePlan, spindle_rad: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The knots (times s, commands rad) that carry out an accepted ``plan`` from the spindles at
+        ``spindle_rad``: :meth:`SaccadePlan.knots_from` at the planned speed limit and knot period,
+        checked against the hardware limits; :class:`UnsafeTrajectory` if they would leave them."""
+        times, commands = plan.knots_from(spindle_rad, self.limits.speed_max_rad_s, self.config.knot_period_s)
+        violation = self.hardware_limits.command_violation(times, commands)
+        if violation > 0.0 or not np.all(np.isfinite(commands)):
+            raise UnsafeTrajectory(f"trajectory would exceed the motor limits by {violation:.3g}; not sent")
+        return times, commands
+
     # -- internals ----------------------------------------------------------------------------------
-    def _path_model(self, start: Rotation, start_eq: Equilibrium, target: Rotation, target_eq: Equilibrium):
+    def _path_model(self, start: Rotation, start_eq: HeldEquilibrium, target: Rotation, target_eq: HeldEquilibrium):
         goal_eta = (start.inv() * target).as_rotvec()
         count = int(np.clip(math.ceil(np.linalg.norm(goal_eta) / self.config.model_spacing_rad) + 1, 2,
                             self.config.max_model_points))
@@ -391,7 +424,8 @@ class SaccadePlanner:
                                      self.config.knot_period_s))
         return PathModel(points, goal_eta)
 
-    def _problem(self, start_eq: Equilibrium, target_eq: Equilibrium, goal_eta: np.ndarray, n: int) -> HorizonProblem:
+    def _problem(self, start_eq: HeldEquilibrium, target_eq: HeldEquilibrium, goal_eta: np.ndarray,
+                 n: int) -> HorizonProblem:
         initial_state = np.concatenate([np.zeros(6), start_eq.extra_state])
         orientation_map = np.zeros((3, n))
         orientation_map[:, :3] = np.eye(3)

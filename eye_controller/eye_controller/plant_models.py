@@ -35,9 +35,8 @@ from eye_description.description import EyeDescription
 from eye_plant_sim.dynamics import EyeModel
 from eye_plant_sim.linearize import linearize
 from eye_plant_sim.motor import position_gain_pwm_per_rad
-from eye_plant_sim.statics import Equilibrium as StaticEquilibrium
+from eye_plant_sim.equilibrium import StaticEquilibrium
 from eye_plant_sim.statics import solve_equilibrium
-
 
 #: Equilibria kept by :meth:`PlantModels.equilibrium` (the same orientation is asked for more than once:
 #: when a batch draws a target and when it plans to it, at a path's ends), oldest dropped first.
@@ -45,8 +44,12 @@ EQUILIBRIUM_CACHE_SIZE = 4096
 
 
 @dataclass(frozen=True)
-class Equilibrium:
-    """An exact equilibrium (or why there is none), with the servo goal positions that hold it."""
+class HeldEquilibrium:
+    """An exact equilibrium (or why there is none), with the servo goal positions that hold it.
+
+    ``spindle_rad`` are the statics' spindle angles; ``command`` the goal positions that keep the
+    loaded spindles there (module doc).
+    """
 
     feasible: bool
     reason: str
@@ -90,7 +93,7 @@ class PlantModels:
         self.screen = UncertaintyScreen(description, path) if uncertainty_z > 0 else None
         self.model = EyeModel.from_description(description, path=path)
         self.equilibrium_margin_n = float(equilibrium_margin_n)
-        self._equilibria: dict[tuple[bytes, bool], Equilibrium] = {}
+        self._equilibria: dict[tuple[bytes, bool], HeldEquilibrium] = {}
         self._statics_model = EyeModel.from_description(
             description, path=path, min_tension_n=self.model.min_tension_n + self.equilibrium_margin_n)
         motor = description.motor
@@ -131,7 +134,7 @@ class PlantModels:
         """Goal positions that hold the spindles at ``spindle_rad`` against ``tensions_n``."""
         return spindle_rad + self.model.spindle_radius_m * tensions_n / self.servo_gain_n_m_per_rad
 
-    def equilibrium(self, rotation: Rotation, check_stability: bool = True) -> Equilibrium:
+    def equilibrium(self, rotation: Rotation, check_stability: bool = True) -> HeldEquilibrium:
         """The no-slack equilibrium at ``rotation`` and the goal positions that hold it.
 
         ``check_stability=False`` skips the stiffness tests of
@@ -145,25 +148,25 @@ class PlantModels:
             self._equilibria[key] = self._solve_equilibrium(rotation, check_stability)
         return self._equilibria[key]
 
-    def _solve_equilibrium(self, rotation: Rotation, check_stability: bool) -> Equilibrium:
+    def _solve_equilibrium(self, rotation: Rotation, check_stability: bool) -> HeldEquilibrium:
         static = solve_equilibrium(self._statics_model, rotation, check_stability=check_stability)
         if not static.feasible:
             nan = np.full(self.n_motors, np.nan)
-            return Equilibrium(False, static.reason, rotation, nan, nan, nan, static)
-        command = self.holding_command(static.motor_positions_rad, static.tensions_n)
+            return HeldEquilibrium(False, static.reason, rotation, nan, nan, nan, static)
+        command = self.holding_command(static.spindle_rad, static.tensions_n)
         if np.any(command < self.motor_limits.position_min_rad) or np.any(command > self.motor_limits.position_max_rad):
             nan = np.full(self.n_motors, np.nan)
-            return Equilibrium(False, "motor limits: the goal position that holds a loaded spindle here is beyond "
-                               "the position limits", rotation, nan, nan, nan, static)
+            return HeldEquilibrium(False, "motor limits: the goal position that holds a loaded spindle here is "
+                                   "beyond the position limits", rotation, nan, nan, nan, static)
         if self.screen is not None and check_stability:
-            spread = self.screen.spread(static.rotation, static.motor_positions_rad, static.tensions_n)
+            spread = self.screen.spread(static.rotation, static.spindle_rad, static.tensions_n)
             safe, reason = spread.passes(self.model.min_tension_n, self.uncertainty_z)
             if not safe:
                 nan = np.full(self.n_motors, np.nan)
-                return Equilibrium(False, reason, rotation, nan, nan, nan, static)
-        return Equilibrium(True, "", rotation, static.motor_positions_rad, command, static.tensions_n, static)
+                return HeldEquilibrium(False, reason, rotation, nan, nan, nan, static)
+        return HeldEquilibrium(True, "", rotation, static.spindle_rad, command, static.tensions_n, static)
 
-    def operating_point(self, equilibrium: Equilibrium) -> OperatingPoint:
+    def operating_point(self, equilibrium: HeldEquilibrium) -> OperatingPoint:
         linear = linearize(self.model, equilibrium.static, motor_dynamics=True, motor=self.description.motor)
         return OperatingPoint(linear.A, linear.B, linear.tension_state, linear.tension_input, equilibrium.command,
                               equilibrium.tensions_n, equilibrium.extra_state)

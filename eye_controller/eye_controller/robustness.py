@@ -29,6 +29,7 @@ from eye_description.calibration import apply_calibration, nominal_calibration, 
 from eye_description.description import EyeDescription
 from eye_plant_sim import so3
 from eye_plant_sim.dynamics import EyeModel
+from eye_plant_sim.equilibrium import stiffness
 from eye_plant_sim.linearize import torque_jacobians
 from eye_plant_sim.statics import STIFFNESS_MARGIN_N_M_PER_RAD
 
@@ -74,18 +75,19 @@ class UncertaintyScreen:
                           for label, moved in one_sigma_perturbations(overlay)
                           if label.split(".")[-1].split("[")[0] in STATICS_QUANTITIES]
 
-    def spread(self, rotation: np.ndarray, motor_rad: np.ndarray, tensions_n: np.ndarray) -> Spread:
-        """At the model's rest ``rotation`` (3, 3) with spindles ``motor_rad`` and ``tensions_n`` (module doc)."""
-        d_tau_d_eta, _, (d_t_d_eta, _) = torque_jacobians(self.model, rotation, tensions_n)
-        stiffness = -d_tau_d_eta
-        smallest = float(np.linalg.eigvalsh(0.5 * (stiffness + stiffness.T))[0])
+    def spread(self, rotation: np.ndarray, spindle_rad: np.ndarray, tensions_n: np.ndarray) -> Spread:
+        """At the model's rest ``rotation`` (3, 3) with spindles ``spindle_rad`` and ``tensions_n`` (module doc)."""
+        _, _, (d_t_d_eta, _) = torque_jacobians(self.model, rotation, tensions_n)
+        rest_stiffness = stiffness(self.model, rotation, tensions_n)
+        smallest = float(np.linalg.eigvalsh(rest_stiffness)[0])
         d_tensions, d_smallest = [], []
         for model in self.perturbed:
-            torque, tension = model.cable_torque(rotation, motor_rad)
-            moved = np.linalg.solve(stiffness, torque)
+            torque, tension = model.cable_torque(rotation, spindle_rad)
+            torque = torque + model.passive_torque(rotation, np.zeros(3))
+            moved = np.linalg.solve(rest_stiffness, torque)
             d_tensions.append(tension - tensions_n + d_t_d_eta @ moved)
             there = rotation @ so3.exp(moved)
-            k = -torque_jacobians(model, there, model.tensions(there, motor_rad))[0]
-            d_smallest.append(float(np.linalg.eigvalsh(0.5 * (k + k.T))[0]) - smallest)
+            moved_stiffness = stiffness(model, there, model.tensions(there, spindle_rad))
+            d_smallest.append(float(np.linalg.eigvalsh(moved_stiffness)[0]) - smallest)
         return Spread(np.asarray(tensions_n, dtype=float), np.sqrt(np.sum(np.square(d_tensions), axis=0)), smallest,
                       float(np.sqrt(np.sum(np.square(d_smallest)))))

@@ -159,7 +159,7 @@ def near(state: JointState, target: float, tolerance: float) -> bool:
 @pytest.mark.dds
 def test_node_on_the_in_process_fake_bus(ros_run, probe):
     driver = ros_run("eye_dynamixel_driver", "dynamixel_driver", "--ros-args", "-p", "port:=fake",
-                     "-p", "cycle_rate_hz:=100.0")
+                     "-p", "cycle_rate_hz:=100.0", "-p", "tension_monitor:=false")  # no cables: slack is true
     probe.wait(lambda: len(probe.states) > 5, what="motor states")
     state = probe.states[-1]
     assert list(state.name) == NAMES and len(state.position) == len(state.velocity) == len(state.effort) == 6
@@ -250,9 +250,14 @@ def read_registers(path: str, name: str, ids=range(1, 7)) -> list[int]:
         port.closePort()
 
 
+ON_A_NEW_PTY_BUS = ("-p", "write_firmware_settings:=true", "-p", "tension_monitor:=false")
+"""Driver parameters for ``eye-bus fake --pty``: its motors start at factory settings (the driver writes the
+description's, as a lab does once), and carry no cable (the tension monitor would rightly see slack)."""
+
+
 def start_on_pty(ros_run, fake_pty, probe, *parameters):
     bus, path = fake_pty
-    args = ["--ros-args", "-p", f"port:={path}", "-p", "baud:=1000000", "-p", "cycle_rate_hz:=100.0"]
+    args = ["--ros-args", "-p", f"port:={path}", "-p", "baud:=1000000", "-p", "cycle_rate_hz:=100.0", *ON_A_NEW_PTY_BUS]
     for parameter in parameters:
         args += ["-p", parameter]
     driver = ros_run("eye_dynamixel_driver", "dynamixel_driver", *args)
@@ -300,10 +305,10 @@ def test_after_sigkill_the_bus_watchdog_stops_the_motors(ros_run, fake_pty, prob
     trips = {}
     pattern = re.compile(r"^(\d+\.\d+) ID (\d): bus watchdog tripped after ([\d.]+) ms")
 
-    def collect():
+    def collect():  # the trips after the kill (a loaded machine may have tripped one during bring-up)
         for line in bus.output().splitlines():
             match = pattern.match(line)
-            if match:
+            if match and float(match[1]) > killed_at:
                 trips[int(match[2])] = (float(match[1]), float(match[3]))
         return len(trips) == 6
 
@@ -319,7 +324,13 @@ def test_after_sigkill_the_bus_watchdog_stops_the_motors(ros_run, fake_pty, prob
     for trip_time, silence_ms in trips.values():
         assert watchdog_s * 1e3 <= silence_ms <= (watchdog_s + tolerance_s) * 1e3
         assert trip_time - killed_at <= watchdog_s + tolerance_s
-    time.sleep(0.3)  # let the motors brake
+    # Let the motors brake for 0.3 s of their own time (Realtime Tick, ms): on a loaded machine eye-bus's motor
+    # model runs in slow motion, behind the wall clock.
+    tripped_tick = read_registers(path, "realtime_tick", ids=[1])[0]
+    deadline = time.monotonic() + 30
+    while (read_registers(path, "realtime_tick", ids=[1])[0] - tripped_tick) % 32768 < 300:
+        assert time.monotonic() < deadline, "eye-bus's motors stopped advancing"
+        time.sleep(0.05)
     assert read_registers(path, "bus_watchdog") == [BUS_WATCHDOG_TRIPPED] * 6
     assert read_registers(path, "present_velocity") == [0] * 6
     positions = read_registers(path, "present_position")
@@ -337,7 +348,7 @@ def test_a_restarted_driver_takes_over_without_a_jump_or_a_torque_drop(ros_run, 
     log_before = len(bus.output().splitlines())
     probe.states.clear()
     second = ros_run("eye_dynamixel_driver", "dynamixel_driver", "--ros-args", "-p", f"port:={path}",
-                     "-p", "baud:=1000000", "-p", "cycle_rate_hz:=100.0")
+                     "-p", "baud:=1000000", "-p", "cycle_rate_hz:=100.0", *ON_A_NEW_PTY_BUS)
     probe.wait(lambda: len(probe.states) > 50, what="states from the second driver")
     tolerance = 3 * units.RAD_PER_PULSE
     assert all(near(state, 0.3, 0.005 + tolerance) for state in probe.states)  # no jump, from the first state on
@@ -354,7 +365,7 @@ def test_a_plan_sent_over_dds_never_reaches_the_bus_early(ros_run, probe):
     bus = ros_run("eye_dynamixel_driver", "eye-bus", "fake", "--pty", "--baud", "1000000", "--log-goals")
     path = wait_for_pty(bus)
     ros_run("eye_dynamixel_driver", "dynamixel_driver", "--ros-args", "-p", f"port:={path}", "-p", "baud:=1000000",
-            "-p", "cycle_rate_hz:=200.0", "-p", "max_velocity_rad_s:=50.0")
+            *ON_A_NEW_PTY_BUS, "-p", "cycle_rate_hz:=200.0", "-p", "max_velocity_rad_s:=7.9")  # the motors' Velocity Limit; the ramp is 3 rad/s
     probe.wait(lambda: len(probe.states) > 5, what="motor states")
     ramp_rad_s, duration_s = 3.0, 0.4
     realtime_minus_monotonic = time.time() - time.monotonic()

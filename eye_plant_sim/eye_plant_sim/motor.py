@@ -45,7 +45,9 @@ from eye_description.description import MotorSpec
 
 _MAX_SUBSTEP_S = 2.5e-4
 _EXTENDED_LIMIT_RAD = 256 * 2.0 * math.pi
-_CONTROL_PERIOD_S = 1e-3
+CONTROL_PERIOD_S = 1e-3
+"""The XM430's control period assumed by the model, s: the firmware's loops update their output once per period
+(the e-manual's gains are per period: KPD = D/16, KPI = I/65536, KVI = I/65536), held in between."""
 
 
 class OperatingMode(enum.IntEnum):
@@ -66,9 +68,44 @@ def _as_array(value, n: int, dtype=float) -> np.ndarray:
     return np.broadcast_to(np.asarray(value, dtype=dtype), (n,))
 
 
+def back_emf_matching_d_gain(spec: MotorSpec) -> float:
+    """The Position D Gain (register units) that gives current-based position mode (5) the damping mode 3 has.
+
+    In mode 3 the PID's output is a PWM, and the motor's back-EMF damps the shaft: ``i = (Kp V e − Kt ω)/R``.
+    In mode 5 the output is a current set by the firmware's current loop, which cancels the back-EMF:
+    ``i = (Kp e + Kd (ω_ref − ω)) V/R``. With ``Kd = Kt / V`` (PWM fraction per rad/s, here converted to
+    the register: KPD = D/16 per 1 ms control period, as ``MotorBank`` reads it) the two are equal wherever
+    neither saturates, so mode 5 below its current cap is the mode-3 servo the planner's linear model assumes.
+    """
+    return spec.torque_constant_n_m_per_a / spec.supply_voltage_v / _position_d_gain_pwm_s_per_rad(spec, 1.0)
+
+
+def _position_d_gain_pwm_s_per_rad(spec: MotorSpec, d_gain):
+    """Position D Gain (register units) as PWM fraction per rad/s of velocity error (e-manual: KPD = D/16)."""
+    return d_gain / 16.0 * (spec.pulses_per_revolution / (2.0 * math.pi)) * CONTROL_PERIOD_S / float(spec.pwm_limit)
+
+
 def position_gain_pwm_per_rad(spec: MotorSpec) -> float:
     """The position loop's proportional gain as PWM fraction per rad of error (e-manual: KPP = P/128 per pulse)."""
     return spec.position_p_gain / 128.0 * spec.pulses_per_revolution / (2.0 * math.pi) / float(spec.pwm_limit)
+
+
+def position_loop_current_gains(spec: MotorSpec, mode: int, position_d_gain=None) -> tuple[float, float]:
+    """The motor current the position loop draws, unsaturated: A per rad of position error, A per rad/s of speed.
+
+    ``i = kp (reference − position) − kd ω`` (the profile off, so the reference is the goal at rest; no I gain,
+    the XM430's default). Current-based position (5): the PID output read as a fraction of the stall current,
+    ``kp = KPP V/R``, ``kd = KPD V/R``. Position (3, 4): the output is a PWM and the back-EMF adds its own damping,
+    ``i = (PWM V − Kt ω) / R``: ``kd = KPD V/R + Kt/R``. ``position_d_gain``: register value (default the spec's).
+    """
+    if mode not in (OperatingMode.POSITION, OperatingMode.EXTENDED_POSITION, OperatingMode.CURRENT_BASED_POSITION):
+        raise ValueError(f"Operating Mode {mode} has no position loop")
+    stall_current_a = spec.supply_voltage_v / spec.winding_resistance_ohm
+    d_gain = spec.position_d_gain if position_d_gain is None else position_d_gain
+    kd = _position_d_gain_pwm_s_per_rad(spec, d_gain) * stall_current_a
+    if mode != OperatingMode.CURRENT_BASED_POSITION:
+        kd += spec.torque_constant_n_m_per_a / spec.winding_resistance_ohm
+    return position_gain_pwm_per_rad(spec) * stall_current_a, kd
 
 
 @dataclass(frozen=True)
@@ -93,6 +130,7 @@ class _Drive:
     limited_a: np.ndarray
     acceleration: np.ndarray
     load: np.ndarray
+    kpd: np.ndarray
     any_position: bool
     any_velocity: bool
     any_pwm: bool
@@ -102,7 +140,7 @@ class _Drive:
 
     @classmethod
     def of(cls, mode, torque, position_mode, goal, goal_velocity, goal_current, goal_pwm, current_limit,
-           v_max, a_max, load) -> _Drive:
+           v_max, a_max, load, kpd) -> _Drive:
         velocity_mode = mode == OperatingMode.VELOCITY
         pwm_mode = mode == OperatingMode.PWM
         current_mode = mode == OperatingMode.CURRENT
@@ -114,6 +152,7 @@ class _Drive:
                    goal_velocity=goal_velocity, goal_current=goal_current,
                    goal_current_magnitude=np.abs(goal_current), goal_pwm=goal_pwm, current_limit=current_limit,
                    v_max=v_max, limited_a=limited_a, acceleration=np.where(limited_a, a_max, 0.0), load=load,
+                   kpd=kpd,
                    any_position=bool(position_mode.any()), any_velocity=bool(velocity_mode.any()),
                    any_pwm=bool(pwm_mode.any()), any_current_controlled=bool(current_controlled.any()),
                    all_torque=bool(torque.all()),
@@ -130,8 +169,8 @@ class MotorBank:
     """
 
     def __init__(self, spec: MotorSpec, n: int, initial_position_rad=0.0, max_substep_s: float = _MAX_SUBSTEP_S):
-        if not 0.0 < max_substep_s <= _CONTROL_PERIOD_S:
-            raise ValueError(f"max_substep_s must be in (0, {_CONTROL_PERIOD_S}] s, got {max_substep_s!r}")
+        if not 0.0 < max_substep_s <= CONTROL_PERIOD_S:
+            raise ValueError(f"max_substep_s must be in (0, {CONTROL_PERIOD_S}] s, got {max_substep_s!r}")
         self.spec = spec
         self.n = int(n)
         #: Longest integration substep, s: 0.25 ms by default; at most the firmware's 1 ms control period.
@@ -153,10 +192,9 @@ class MotorBank:
         pwm_full = float(spec.pwm_limit)
         # PID gains in "PWM fraction per SI error" (e-manual: KPP = P/128, KPI = P/65536, KPD = P/16).
         self._kpp = position_gain_pwm_per_rad(spec)
-        self._kpi = spec.position_i_gain / 65536.0 * pulses_per_rad / pwm_full / _CONTROL_PERIOD_S
-        self._kpd = spec.position_d_gain / 16.0 * pulses_per_rad * _CONTROL_PERIOD_S / pwm_full
+        self._kpi = spec.position_i_gain / 65536.0 * pulses_per_rad / pwm_full / CONTROL_PERIOD_S
         self._kvp = spec.velocity_p_gain / 128.0 / spec.velocity_unit_rad_s / pwm_full
-        self._kvi = spec.velocity_i_gain / 65536.0 / spec.velocity_unit_rad_s / pwm_full / _CONTROL_PERIOD_S
+        self._kvi = spec.velocity_i_gain / 65536.0 / spec.velocity_unit_rad_s / pwm_full / CONTROL_PERIOD_S
 
     @property
     def torque_n_m(self) -> np.ndarray:
@@ -169,14 +207,15 @@ class MotorBank:
 
     def step(self, dt_s: float, *, mode, torque_enabled, goal_position_rad=0.0, goal_velocity_rad_s=0.0,
              goal_current_a=0.0, goal_pwm=0.0, profile_velocity_rad_s=0.0, profile_acceleration_rad_s2=0.0,
-             current_limit_a=None, load_torque_nm=0.0, trace: list | None = None) -> None:
+             current_limit_a=None, load_torque_nm=0.0, position_d_gain=None, trace: list | None = None) -> None:
         """Advance by dt_s. All keyword arrays are (n,) (broadcastable).
 
         ``profile_*`` = 0 means unlimited (as the XM430 registers do). ``goal_pwm`` is a fraction in
         [-1, 1]. ``load_torque_nm`` is the external torque on the output shaft (cable tension ×
         spindle radius, pulling against winding); with torque disabled the shaft is back-driven by the
         load (free, with friction). ``current_limit_a`` (Current Limit (38), modes 0 and 5 only)
-        defaults to the spec's. ``trace``, when given, gets ``(position_rad, velocity_rad_s)`` copies
+        defaults to the spec's, and ``position_d_gain`` (Position D Gain (80), register units) too.
+        ``trace``, when given, gets ``(position_rad, velocity_rad_s)`` copies
         appended after each substep (the spindles' motion within the step).
         """
         if not (dt_s > 0.0 and math.isfinite(dt_s)):
@@ -187,7 +226,8 @@ class MotorBank:
         inputs = dict(goal_position=goal_position_rad, goal_velocity=goal_velocity_rad_s,
                       goal_current=goal_current_a, goal_pwm=goal_pwm, profile_velocity=profile_velocity_rad_s,
                       profile_acceleration=profile_acceleration_rad_s2, load=load_torque_nm,
-                      current_limit=spec.current_limit_a if current_limit_a is None else current_limit_a)
+                      current_limit=spec.current_limit_a if current_limit_a is None else current_limit_a,
+                      position_d_gain=spec.position_d_gain if position_d_gain is None else position_d_gain)
         values = {key: _as_array(value, n) for key, value in inputs.items()}
         if not np.all(np.isfinite(np.concatenate(list(values.values())))):
             for key, value in values.items():
@@ -218,7 +258,8 @@ class MotorBank:
         self._previous_mode, self._previous_torque = mode.copy(), torque.copy()
 
         drive = _Drive.of(mode, torque, position_mode, goal, goal_velocity, goal_current, goal_pwm,
-                          current_limit, v_max, a_max, values["load"])
+                          current_limit, v_max, a_max, values["load"],
+                          _position_d_gain_pwm_s_per_rad(spec, values["position_d_gain"]))
         substeps = max(1, math.ceil(dt_s / self.max_substep_s - 1e-9))
         h = dt_s / substeps
         for _ in range(substeps):
@@ -265,7 +306,7 @@ class MotorBank:
         omega = self.velocity_rad_s
         position_error = self.reference_position_rad - self.position_rad
         velocity_error = self.reference_velocity_rad_s - omega
-        position_output = (self._kpp * position_error + self._kpd * velocity_error
+        position_output = (self._kpp * position_error + drive.kpd * velocity_error
                            + self._kpi * self._position_error_integral)
         # The PWM the firmware applies: the position loop's output (modes 3, 4), the velocity loop's
         # (1), Goal PWM (16), none in the current-controlled modes (0, 5). Loops no motor runs in are

@@ -58,7 +58,7 @@ def check_primary_equilibrium(description: EyeDescription, path: str = "wrapped"
                                                               motor_limits_rad=(-1e3, 1e3)), np.eye(3))
         low, high = model.motor_limits_rad
         outside = [] if not relaxed.feasible else [
-            name for name, u in zip(MUSCLES, relaxed.motor_positions_rad) if not low <= u <= high]
+            name for name, u in zip(MUSCLES, relaxed.spindle_rad) if not low <= u <= high]
         name = outside[0] if outside else MUSCLES[0]
         raise DescriptionError(f"muscles.{name}.spindle_zero_offset",
                                f"the {name} cable cannot be taut at primary position within its motor's range: "

@@ -22,7 +22,10 @@ def responses(description):
             for axis in ("horizontal", "vertical") for step in (10.0, 20.0, -10.0)}
 
 
-def test_steps_have_no_significant_overshoot_and_rise_in_tens_of_ms(responses):
+def test_tuned_steps_rise_in_tens_of_ms_without_overshoot(responses):
+    """A tuned value, not a prediction: eye.yaml's cable stiffness was chosen so that these steps show no
+    overshoot and rise in tens of ms (paper 003 Fig. 7 gives no numbers; 55-70 ms here). The test holds
+    the model to that tuning; the sign of each response is physics (agonist wins)."""
     for key, response in responses.items():
         assert response.overshoot_pct < 2.0, key
         assert 10.0 <= response.rise_time_ms <= 80.0, key
@@ -48,10 +51,10 @@ def test_an_unfollowable_motor_command_is_not_followed_by_the_eye(description):
     """A 90 deg spindle step asked in 1 ms takes the XM430 at least 90 deg / 77 rpm; so does the eye."""
     model = EyeModel.from_description(description)
     start = solve_equilibrium(model, np.eye(3))
-    goal = start.motor_positions_rad.copy()
+    goal = start.spindle_rad.copy()
     goal[0] += np.radians(45.0)
     goal[1] -= np.radians(45.0)
-    plant = CoupledPlant(model, description.motor, start.rotation, start.motor_positions_rad)
+    plant = CoupledPlant(model, description.motor, start.rotation, start.spindle_rad)
     moved_in_10ms = None
     for index in range(100):
         plant.step(1e-3, mode=OperatingMode.POSITION, goal_position_rad=goal)
@@ -60,5 +63,5 @@ def test_an_unfollowable_motor_command_is_not_followed_by_the_eye(description):
         assert plant.motors.velocity_rad_s[0] <= description.motor.no_load_speed_rad_s * (1 + 1e-9)
         assert np.abs(plant.motors.velocity_rad_s).max() <= description.motor.no_load_speed_rad_s * 1.01
         if index == 9:
-            moved_in_10ms = plant.motors.position_rad[0] - start.motor_positions_rad[0]
+            moved_in_10ms = plant.motors.position_rad[0] - start.spindle_rad[0]
     assert moved_in_10ms <= description.motor.no_load_speed_rad_s * 0.010 + 1e-9

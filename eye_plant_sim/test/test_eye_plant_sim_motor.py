@@ -31,7 +31,9 @@ def run(bank, seconds, dt=1e-3, **kwargs):
     return [np.array(x) for x in zip(*trace)]
 
 
-def test_no_load_speed_is_77_rpm_at_full_pwm(spec):
+def test_tuned_no_load_speed_is_the_datasheets_77_rpm_at_full_pwm(spec):
+    """A tuned value: motors.yaml derives the viscous friction so that full PWM without load gives the
+    e-manual's 77 rpm. This checks that derivation and the model's integration of it, both directions."""
     bank = MotorBank(spec, 2)
     run(bank, 1.0, mode=OperatingMode.PWM, torque_enabled=True, goal_pwm=[1.0, -1.0])
     np.testing.assert_allclose(bank.velocity_rad_s, [77 * RPM, -77 * RPM], rtol=1e-3)
@@ -62,7 +64,7 @@ def test_speed_falls_linearly_with_load_along_the_speed_torque_line(spec):
     speeds = bank.velocity_rad_s
     slopes = np.diff(speeds) / np.diff(loads)
     np.testing.assert_allclose(slopes, slopes[0], rtol=1e-6)
-    assert speeds[0] == pytest.approx(77 * RPM, rel=1e-3)
+    assert speeds[0] == pytest.approx(77 * RPM, rel=1e-3)      # the tuned no-load speed, as above
     # Extrapolated to zero speed, the line ends at the stall torque minus the gearbox's Coulomb friction.
     assert -speeds[0] / slopes[0] == pytest.approx(3.0 - spec.coulomb_friction_n_m, rel=1e-6)
 
@@ -181,3 +183,46 @@ def test_is_moving_while_the_profile_runs(spec):
     run(bank, 1.5, mode=OperatingMode.POSITION, torque_enabled=True, goal_position_rad=0.5,
         profile_velocity_rad_s=2.0, profile_acceleration_rad_s2=20.0)
     assert not bank.is_moving[0]
+
+
+def test_current_based_position_with_the_matched_d_gain_is_the_position_servo_below_its_cap(spec):
+    """The robot's firmware cap (motors.yaml safety_settings): mode 5, Current Limit 0.6 A, Position D Gain
+    Kt / V. Below the cap it moves exactly as mode 3 (the planner's model): the back-EMF damping mode 3 gets
+    from the supply is the D term in mode 5. Above it, the current (so the stall torque) stops at the cap."""
+    from eye_plant_sim.motor import back_emf_matching_d_gain
+
+    d_gain = round(back_emf_matching_d_gain(spec))
+    assert d_gain == load_description(with_camera=False).safety.position_d_gain
+    cap = 0.6
+    mode5 = dict(mode=OperatingMode.CURRENT_BASED_POSITION, goal_current_a=cap, current_limit_a=cap,
+                 position_d_gain=d_gain)
+    small = dict(torque_enabled=True, goal_position_rad=0.02, load_torque_nm=0.05)
+    p3, _, i3 = run(MotorBank(spec, 1), 0.3, mode=OperatingMode.POSITION, **small)
+    p5, _, i5 = run(MotorBank(spec, 1), 0.3, **mode5, **small)
+    assert np.abs(i3).max() < cap  # unsaturated: the case the planner's linear model describes
+    np.testing.assert_allclose(p5, p3, atol=1e-6)  # the register's rounding of Kd is all that differs
+    stall = dict(torque_enabled=True, goal_position_rad=1.0, load_torque_nm=0.9)  # more than the cap can hold
+    _, _, i3 = run(MotorBank(spec, 1), 0.3, mode=OperatingMode.POSITION, **stall)
+    p5, _, i5 = run(MotorBank(spec, 1), 0.3, **mode5, **stall)
+    assert np.abs(i3).max() > 2.0 and np.abs(i5).max() == pytest.approx(cap)
+    # Stalled against the load: the motor holds at most Kt x cap (+ friction) of cable torque.
+    assert spec.torque_constant_n_m_per_a * cap + spec.coulomb_friction_n_m < 0.9 and p5[-1] < 0.0 < p3[-1]
+
+
+def test_the_position_loop_draws_the_current_its_gains_say(spec):
+    """``position_loop_current_gains`` against the model itself, below every cap: a spindle turning at 1 rad/s
+    held 10 mrad short of its goal draws ``kp · 0.01 − kd · 1`` in its next control period, in current-based
+    position mode (with the description's matched D gain) and in position mode (the back-EMF's damping added)."""
+    from eye_plant_sim.motor import CONTROL_PERIOD_S, position_loop_current_gains
+
+    d_gain = load_description(with_camera=False).safety.position_d_gain
+    for mode in (OperatingMode.CURRENT_BASED_POSITION, OperatingMode.POSITION):
+        bank = MotorBank(spec, 1, max_substep_s=CONTROL_PERIOD_S)
+        drive = dict(mode=mode, torque_enabled=True, goal_current_a=spec.current_limit_a, position_d_gain=d_gain)
+        bank.step(CONTROL_PERIOD_S, goal_position_rad=0.0, **drive)
+        bank.velocity_rad_s[:] = 1.0
+        bank.step(CONTROL_PERIOD_S, goal_position_rad=bank.position_rad + 0.01, **drive)
+        kp, kd = position_loop_current_gains(spec, mode, d_gain)
+        assert bank.current_a[0] == pytest.approx(kp * 0.01 - kd * 1.0, rel=1e-9)
+    with pytest.raises(ValueError, match="no position loop"):
+        position_loop_current_gains(spec, OperatingMode.CURRENT)

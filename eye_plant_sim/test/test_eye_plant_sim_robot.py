@@ -116,7 +116,7 @@ def test_the_node_core_simulates_the_robot_file_not_the_nominal_robot(descriptio
 
     robot, _ = perturbed_robot(2, description=description)
     write_calibration(robot, tmp_path / "robot.yaml")
-    command = solve_equilibrium(EyeModel.from_description(description), Rotation.identity()).motor_positions_rad
+    command = solve_equilibrium(EyeModel.from_description(description), Rotation.identity()).spindle_rad
     rest, converged = rest_orientation(EyeModel.from_description(apply_calibration(description, robot)),
                                        command[None], np.eye(3)[None])
     assert converged[0] and math.degrees(Rotation.from_matrix(rest[0]).magnitude()) > 0.5   # the robot differs

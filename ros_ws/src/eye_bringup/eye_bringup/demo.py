@@ -21,6 +21,9 @@ to a rosbag2 bag by the graph's ``recorder`` and analysed by :mod:`eye_bringup.a
    the eye rests for :data:`REST_S` and the torsion measured from the camera is set against
    the plant's truth.
 
+The programmes themselves (the walk's targets, the closed motor path, Nori's paths) are pure
+functions: :func:`eye_controller.targets.saccade_walk` and :mod:`eye_bringup.demo_programmes`.
+
 Both graphs run in lockstep (:mod:`eye_plant_sim.lockstep`): the demo's conductor is a gate of
 the plant, so the figures are those of simulated time on any machine, however slow or loaded;
 ``--real-time`` runs them on the host's clock instead, and the analysis then says whether any
@@ -58,17 +61,20 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
 from tqdm import tqdm
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from trajectory_msgs.msg import JointTrajectory
 
+from eye_bringup.demo_programmes import closed_loop_knots, nori_cycle_knots
 from eye_bringup.graph import GraphRunner, Profile, load_profile
+from eye_bringup.recorder_node import DEFAULT_EXCLUDE
+from eye_bringup.ros_interop import DDS_MATCH_SETTLE_S
 from eye_controller.execution import SETTLE_S as BATCH_SETTLE_S
 from eye_controller.plant_models import PlantModels
 from eye_controller.saccade_planner_node import LOCKSTEP_START_DELAY_S
-from eye_controller.targets import TorsionRule, direction_from_angles, saccade_walk
+from eye_controller.targets import TorsionRule, saccade_walk
 from eye_description.description import load_description
 from eye_description.frames import HEAD_FRAME, MUSCLES, torsion_from_listing
+from eye_description.messages import joint_trajectory
 from eye_description.node_main import make_executor
-from eye_plant_sim.nori import CYCLIC_PATH, INVERSE_PATH
 
 #: Rest after each saccade's predicted end before the next target, s: ``eye-plan batch``'s, so that
 #: both read the final orientation as long after the plan's end.
@@ -84,9 +90,6 @@ TRUTH_HISTORY = 1000
 NORI_JOINTS = ("tendon_1", "tendon_2")
 #: Lockstep: the topic on which the conductor releases simulated time (a gate of the plant).
 RELEASE_TOPIC = "eye_demo/sim_release"
-#: CPU priority of Nori's run below the six-cable run's (nice steps): the shorter run, it yields the
-#: cores to the longer one, which then sets the demo's end.
-NORI_NICENESS = 5
 #: The profile's recorder node (the sim profile's name for it).
 RECORDER_NODE = "recorder"
 #: Lockstep: simulated time between two looks at a waiting condition, s. The conductor keeps one
@@ -97,59 +100,6 @@ CHUNK_S = 0.02
 WALL_TIMEOUT_S = 120.0
 #: Lockstep: wall seconds between two sends of the same release while the conductor waits.
 RELEASE_RESEND_S = 0.5
-
-
-# -- the experiments (pure: no ROS) ------------------------------------------------------------------
-
-def closed_loop_knots(models: PlantModels, loop_deg: float, speed_rad_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """One closed motor path through the commands of the gazes (±loop, ±loop): times (s) and positions (rad).
-
-    Starts and ends at the primary position's command; legs are straight lines in motor space at
-    ``speed_rad_s`` on the motor that moves most.
-    """
-    corners = [(0.0, 0.0), (loop_deg, loop_deg), (-loop_deg, loop_deg), (-loop_deg, -loop_deg),
-               (loop_deg, -loop_deg), (0.0, 0.0)]
-    listing = TorsionRule()
-    commands = []
-    for horizontal, vertical in corners:
-        equilibrium = models.equilibrium(listing.target(direction_from_angles(math.radians(horizontal),
-                                                                               math.radians(vertical))))
-        if not equilibrium.feasible:
-            raise RuntimeError(f"gaze ({horizontal}, {vertical}) deg has no no-slack equilibrium: {equilibrium.reason}")
-        commands.append(equilibrium.command)
-    commands = np.array(commands)
-    legs = np.max(np.abs(np.diff(commands, axis=0)), axis=1) / speed_rad_s
-    return np.concatenate([[0.0], np.cumsum(legs)]), commands
-
-
-def nori_cycle_knots(amplitude_rad: float, inverse: bool, phase_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Motor knots of one position path of paper 000 from θ = 0 back to θ = 0: times (s), positions (rad, (5, 2)).
-
-    Each phase moves one motor to θ̄ or back to 0 at constant speed: the cyclic path (34), from the
-    velocities of (30–31), is θ1 → θ̄, θ2 → θ̄, θ1 → 0, θ2 → 0; the inverse path (35), from (32–33),
-    starts with θ2.
-    """
-    positions = [np.zeros(2)]
-    for motor, sign in (INVERSE_PATH if inverse else CYCLIC_PATH):
-        step = positions[-1].copy()
-        step[motor] = amplitude_rad if sign > 0 else 0.0
-        positions.append(step)
-    return phase_s * np.arange(len(positions)), np.array(positions)
-
-
-def trajectory_message(joint_names, times_s: np.ndarray, positions: np.ndarray,
-                       start: TimeMessage | None = None) -> JointTrajectory:
-    """A JointTrajectory starting at ``start`` (default: on arrival, stamp zero), positions in rad."""
-    message = JointTrajectory(joint_names=list(joint_names))
-    message.header.frame_id = HEAD_FRAME
-    if start is not None:
-        message.header.stamp = start
-    for t, q in zip(times_s, positions):
-        point = JointTrajectoryPoint(positions=[float(v) for v in q])
-        point.time_from_start.sec = int(math.floor(t))
-        point.time_from_start.nanosec = int(round((t - math.floor(t)) * 1e9))
-        message.points.append(point)
-    return message
 
 
 # -- the conductor: the demo's own node in the graph ------------------------------------------------------
@@ -348,6 +298,8 @@ class Conductor(Node):
             return gaps
 
         self._spin(lambda: not missing(), timeout_s, "the recorder to subscribe to the graph's topics")
+        settled = time.monotonic() + DDS_MATCH_SETTLE_S   # and for the publishers to match it (the first frame)
+        self._spin(lambda: time.monotonic() > settled, timeout_s, "the recorder's subscriptions to match")
 
     def send_target(self, target: Rotation) -> None:
         message = QuaternionStamped()
@@ -368,6 +320,15 @@ class Conductor(Node):
         """Spin until the planner's diagnostics say it has the eye state, so no target meets a planner
         that has not heard the plant yet (it would refuse it as ``invalid_start``)."""
         self._spin(lambda: self.planner_ready, timeout_s, "the planner to receive the eye state")
+
+        def planner_hears_targets() -> bool:  # DDS matches the two ends apart: this writer has to match its reader
+            readers = self.get_subscriptions_info_by_topic(self.targets.topic_name)
+            return (any(r.node_name == "saccade_planner" for r in readers)
+                    and self.targets.get_subscription_count() >= len(readers))
+
+        self._spin(planner_hears_targets, timeout_s, "the planner's eye/target subscription to match")
+        settled = time.monotonic() + DDS_MATCH_SETTLE_S
+        self._spin(lambda: time.monotonic() >= settled, timeout_s, "the planner's reader to match")
 
     def fresh_torsions_deg(self) -> tuple[float, float]:
         """(truth, vision) torsion about the line of sight relative to Listing's law, deg, of one instant.
@@ -405,16 +366,16 @@ class DemoOptions:
     saccades: int = 50
     seed: int = 0
     loop_deg: float = 15.0
-    loop_cycles: int = 3
+    loop_cycles: int = 2
     loop_speed_rad_s: float = 1.5
     cycles: int = 5
     inverse_cycles: int = 5
     amplitude_deg: float = 10.0
     phase_s: float = 0.4
-    #: Eye camera rate, Hz, in both runs. Rendering, estimating and recording a 640x480 frame costs
-    #: 35-100 ms of CPU in all on a 2-core machine; at the camera's 30 Hz, in real time, that starves
-    #: the driver and the plant, and in lockstep (every frame processed) it is the graph's largest
-    #: cost after the plant and the driver. The demo reads the vision estimates at rest.
+    #: Eye camera rate, Hz, in both runs. Rendering, estimating and recording a frame is the graph's
+    #: largest cost after the plant and the driver (eye_bringup README, "make demo"): at the camera's
+    #: 30 Hz, in real time, it starves the driver and the plant. The demo reads the vision estimates
+    #: at rest.
     camera_rate_hz: float = 5.0
     #: Run the graphs on the host's clock instead of in lockstep (timing experiments).
     real_time: bool = False
@@ -440,7 +401,7 @@ def _profile(options: DemoOptions, bag: Path, overrides: dict[str, dict], exclud
 def _wait_for_recorder(conductor: Conductor, profile: Profile) -> None:
     """:meth:`Conductor.wait_for_recorder` on the profile's ROS nodes and its recorder's exclusions."""
     recorder = profile.node(RECORDER_NODE)
-    exclude = {*recorder.parameters.get("exclude", ()), "/rosout", "/parameter_events"}
+    exclude = set(recorder.parameters.get("exclude", DEFAULT_EXCLUDE))
     conductor.wait_for_recorder([(n.name, "/" + n.namespace.strip("/")) for n in profile.nodes
                                  if n.ros_args and n.name != RECORDER_NODE], exclude)
 
@@ -496,7 +457,7 @@ def run_six_cable(options: DemoOptions, log: Callable[[str], None]) -> dict:
             conductor.spin_until(conductor.settled, 30.0, "the eye to settle at primary position")
             start = _rotation(conductor.truth)
             for _ in range(options.loop_cycles):
-                conductor.trajectories.publish(trajectory_message(MUSCLES, loop_times, loop_commands,
+                conductor.trajectories.publish(joint_trajectory(MUSCLES, loop_times, loop_commands,
                                                                   conductor.command_start()))
                 conductor.spin_for(loop_times[-1])
                 conductor.wait_motors_at(loop_commands[-1], "the end of a closed motor path")
@@ -519,7 +480,9 @@ def run_nori(options: DemoOptions, log: Callable[[str], None]) -> dict:
     profile = _profile(options, bag, {
         "recorder": {"metadata": ["profile=sim", "experiment=nori_cyclotorsion"]},
         "plant_sim": {"model": "nori-pull-only", "camera_rate_hz": options.camera_rate_hz},
-        "dynamixel_driver": {"ids": [1, 2], "joint_names": list(NORI_JOINTS)},
+        # Each of Nori's motors winds one end of its tendon and pays out the other (paper 000, §V.A): its
+        # current is the difference of two tensions, which the one-cable tension monitor cannot judge.
+        "dynamixel_driver": {"ids": [1, 2], "joint_names": list(NORI_JOINTS), "tension_monitor": False},
     }, exclude=("saccade_planner",))
     # Beside the six-cable graph: its plant and driver on the other two cores' turns.
     profile = profile.with_cpus("plant_sim", (1,)).with_cpus("dynamixel_driver", (0,))
@@ -539,7 +502,7 @@ def run_nori(options: DemoOptions, log: Callable[[str], None]) -> dict:
                 for index in range(options.cycles + options.inverse_cycles):
                     times, positions = nori_cycle_knots(math.radians(options.amplitude_deg),
                                                         index >= options.cycles, options.phase_s)
-                    conductor.trajectories.publish(trajectory_message(NORI_JOINTS, times, positions,
+                    conductor.trajectories.publish(joint_trajectory(NORI_JOINTS, times, positions,
                                                                       conductor.command_start()))
                     conductor.spin_for(times[-1])
                     conductor.wait_motors_at(positions[-1], "the end of a cycle")
@@ -589,11 +552,8 @@ def _run_in_domain(run: Callable[[DemoOptions, Callable[[str], None]], dict], op
 
 
 def _run_and_analyse(run: Callable[[DemoOptions, Callable[[str], None]], dict], options: DemoOptions,
-                     domain_id: int | None, began: float, what: str, report_dir: str, niceness: int = 0) -> dict:
-    """:func:`_run_in_domain`, then the bag's analysis and report in ``options.out / report_dir``;
-    the process and the graph's nodes it starts run ``niceness`` steps below normal CPU priority."""
-    if niceness:
-        os.nice(niceness)
+                     domain_id: int | None, began: float, what: str, report_dir: str) -> dict:
+    """:func:`_run_in_domain`, then the bag's analysis and report in ``options.out / report_dir``."""
     result = _run_in_domain(run, options, domain_id, began)
     _logger(began)(f"analysing {what} bag")
     result["analysis"] = analyse(result["bag"], options.out / report_dir)
@@ -628,8 +588,7 @@ def main(argv: list[str] | None = None) -> int:
     # waits on its messages most of the time, and the other uses the cores meanwhile.
     nori_domain = (int(os.environ.get("ROS_DOMAIN_ID", "0")) + 1) % 233
     with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
-        nori_run = pool.submit(_run_and_analyse, run_nori, options, nori_domain, began, "Nori's", "report_nori",
-                               NORI_NICENESS)
+        nori_run = pool.submit(_run_and_analyse, run_nori, options, nori_domain, began, "Nori's", "report_nori")
         six_cable = _run_and_analyse(run_six_cable, options, None, began, "the six-cable", "report_six_cable")
         nori = nori_run.result()
     both = lambda k: (f"six-cable {six_cable['analysis']['summary'][k].split(': ', 1)[1]}; "

@@ -15,8 +15,6 @@ import json
 import signal
 import sys
 
-import yaml
-
 from eye_bringup.graph import GraphError, GraphRunner, load_profile, shipped_profiles
 
 
@@ -28,6 +26,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                         help="override a parameter (VALUE parsed as YAML), repeatable")
     parser.add_argument("--sim-time", action="store_true", help="run every node with use_sim_time (/clock)")
+    parser.add_argument("--domain-id", type=int, default=None, metavar="ID",
+                        help="ROS_DOMAIN_ID of every node (default: the environment's, else the profile's)")
+    parser.add_argument("--discovery-range", choices=["LOCALHOST", "SUBNET"], default=None,
+                        help="ROS_AUTOMATIC_DISCOVERY_RANGE (default: the profile's, LOCALHOST); SUBNET is the "
+                             "opt-in for nodes on a second PC (README: the network must be trusted)")
+    parser.add_argument("--static-peer", action="append", default=None, metavar="ADDRESS",
+                        help="ROS_STATIC_PEERS entry (the other PC's address), repeatable")
     parser.add_argument("--real-time", action="store_true",
                         help="run a lockstep profile (sim) on the host's clock instead, for timing experiments")
     parser.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
@@ -44,17 +49,17 @@ def build_parser() -> argparse.ArgumentParser:
 def configured_profile(args):
     profile = load_profile(args.profile).select(args.only, args.exclude)
     for item in args.set:
-        target, sep, value = item.partition("=")
-        node, dot, name = target.partition(".")
-        if not sep or not dot or not node or not name:
-            raise GraphError(f"--set expects NODE.PARAM=VALUE, got {item!r}")
-        profile = profile.with_parameter(node, name, yaml.safe_load(value))
+        profile = profile.with_override(item)
     if args.real_time and args.sim_time:
         raise GraphError("--real-time and --sim-time exclude each other")
     if args.real_time:
         profile = profile.real_time()
     if args.sim_time:
         profile = dataclasses.replace(profile, use_sim_time=True)
+    if args.discovery_range is not None:
+        profile = profile.with_network(discovery_range=args.discovery_range)
+    if args.static_peer is not None:
+        profile = profile.with_network(static_peers=tuple(args.static_peer))
     return profile
 
 
@@ -63,14 +68,14 @@ def main(argv=None) -> int:
     try:
         profile = configured_profile(args)
         runner = GraphRunner(profile, log_dir=args.log_dir, sigint_timeout_s=args.sigint_timeout,
-                             sigterm_timeout_s=args.sigterm_timeout,
+                             sigterm_timeout_s=args.sigterm_timeout, domain_id=args.domain_id,
                              sink=(lambda line: print(line, file=sys.stderr, flush=True)) if args.json else None)
     except GraphError as exc:
         print(f"eye-graph: {exc}", file=sys.stderr)
         return 2
     if args.dry_run:
         if args.json:
-            print(json.dumps({"profile": profile.name, "commands": runner.commands,
+            print(json.dumps({"profile": profile.name, "commands": runner.commands, "environment": runner.environment,
                               "parameters": {n.name: profile.node_parameters(n) for n in profile.nodes if n.ros_args},
                               "stop_sequence": profile.stop_sequence()}))
         else:

@@ -12,11 +12,13 @@ Parameters (all fixed once the node runs):
   ``bag`` (string, required): bag directory.
   ``rate`` (double): playback speed factor (2.0 plays twice as fast).
   ``loop`` (bool): start over at the end.
-  ``topics`` (string[]): only these topics (absolute names as recorded); empty: all.
+  ``topics`` (string[]): only these topics (absolute names as recorded); empty: all but the command
+  topics (``eye/motor_trajectory``, ``eye/motor_commands``, ``eye/target*``, in any namespace), which
+  are played only when named here, so that a bag replayed beside a live robot cannot move it.
   ``publish_clock`` (bool), ``clock_rate_hz`` (double): simulated time.
   ``wait_for_subscribers_s`` (double): before starting, wait up to this long
   until every played topic has a subscriber (0: start at once), then
-  :data:`MATCH_SETTLE_S` more.
+  :data:`DDS_MATCH_SETTLE_S` more.
   ``exit_when_done`` (bool): stop the node when playback ends (not with ``loop``).
 """
 
@@ -27,67 +29,50 @@ import time
 
 import rclpy
 from builtin_interfaces.msg import Time
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 
-from eye_bringup.bag import BagError, BagReader
+from eye_bringup.bag import BagError, BagReader, is_command_topic
 from eye_bringup.topic_monitor import message_type
-from eye_bringup.ros_interop import from_bag_qos, string_array_parameter
+from eye_bringup.ros_interop import DDS_MATCH_SETTLE_S, from_bag_qos
 from eye_description.node_main import spin_node
-
-#: Wait after every played topic has a subscriber, s. DDS matches the two ends separately: the
-#: player's writer can know a reader before that reader knows the writer, and samples sent meanwhile
-#: reach it only when reliable delivery repairs them, late (a recorder on simulated time then stamps
-#: them with a later /clock); ``ros2 bag play --delay`` exists for the same reason.
-MATCH_SETTLE_S = 0.5
+from eye_description.parameters import declare, declare_string_array
 
 
 class Player(Node):
     def __init__(self, **kwargs):
         super().__init__("player", **kwargs)
         fixed = {"read_only": True}
-        self.declare_parameter("bag", "", ParameterDescriptor(description="bag directory to play", **fixed))
-        self.declare_parameter("rate", 1.0, ParameterDescriptor(
-            description="playback speed factor",
-            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=100.0, step=0.0)], **fixed))
-        self.declare_parameter("loop", False, ParameterDescriptor(description="start over at the end", **fixed))
-        self.declare_parameter("topics", Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING_ARRAY, description="topics to play; empty: all", **fixed))
-        self.declare_parameter("publish_clock", False, ParameterDescriptor(
-            description="publish /clock from the bag's time", **fixed))
-        self.declare_parameter("clock_rate_hz", 100.0, ParameterDescriptor(
-            description="/clock publishing rate, Hz",
-            floating_point_range=[FloatingPointRange(from_value=1.0, to_value=1000.0, step=0.0)], **fixed))
-        self.declare_parameter("wait_for_subscribers_s", 0.0, ParameterDescriptor(
-            description="wait up to this long for a subscriber on every topic, s",
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=600.0, step=0.0)], **fixed))
-        self.declare_parameter("exit_when_done", True, ParameterDescriptor(
-            description="stop the node when playback ends", **fixed))
+        path = declare(self, "bag", "", "bag directory to play", **fixed)
+        self._rate = declare(self, "rate", 1.0, "playback speed factor", (0.01, 100.0), **fixed)
+        self._loop = declare(self, "loop", False, "start over at the end", **fixed)
+        chosen = set(declare_string_array(self, "topics", "topics to play; empty: all", **fixed))
+        publish_clock = declare(self, "publish_clock", False, "publish /clock from the bag's time", **fixed)
+        self._clock_period = 1.0 / declare(self, "clock_rate_hz", 100.0, "/clock publishing rate, Hz", (1.0, 1000.0),
+                                           **fixed)
+        self._wait_s = declare(self, "wait_for_subscribers_s", 0.0,
+                               "wait up to this long for a subscriber on every topic, s", (0.0, 600.0), **fixed)
+        self.exit_when_done = declare(self, "exit_when_done", True, "stop the node when playback ends",
+                                      **fixed) and not self._loop
 
-        path = self.get_parameter("bag").value
         if not path:
             raise ValueError("parameter bag is required (the bag directory to play)")
         self._reader = BagReader(path)
-        self._rate = self.get_parameter("rate").value
-        self._loop = self.get_parameter("loop").value
-        self._clock_period = 1.0 / self.get_parameter("clock_rate_hz").value
-        self._wait_s = self.get_parameter("wait_for_subscribers_s").value
-        self.exit_when_done = self.get_parameter("exit_when_done").value and not self._loop
-        chosen = set(string_array_parameter(self, "topics"))
         infos = self._reader.topics
         if unknown := chosen - set(infos):
             raise ValueError(f"topics not in the bag {path}: {sorted(unknown)} (it has {sorted(infos)})")
-        self._topics = sorted(chosen or infos)
+        held_back = sorted(t for t in infos if is_command_topic(t) and t not in chosen)
+        self._topics = sorted(chosen or (set(infos) - set(held_back)))
+        if held_back and not chosen:
+            self.get_logger().warning(f"not playing the command topics {held_back}: name them in the topics "
+                                      f"parameter to replay them (they move a live robot)")
         self._topic_publishers = {}
         for topic in self._topics:
             info = infos[topic]
             qos = from_bag_qos(info.qos[0], min_depth=100) if info.qos else QoSProfile(depth=100)
             self._topic_publishers[topic] = self.create_publisher(message_type(info.msgtype), topic, qos)
-        self._clock_publisher = self.create_publisher(Clock, "/clock", 10) if self.get_parameter("publish_clock").value \
-            else None
+        self._clock_publisher = self.create_publisher(Clock, "/clock", 10) if publish_clock else None
         self.published = 0
         self._first_ns = 0
         self.done = threading.Event()
@@ -101,7 +86,7 @@ class Player(Node):
         deadline = time.monotonic() + self._wait_s
         while not self._stop.is_set() and time.monotonic() < deadline:
             if all(p.get_subscription_count() > 0 for p in self._topic_publishers.values()):
-                self._stop.wait(MATCH_SETTLE_S)
+                self._stop.wait(DDS_MATCH_SETTLE_S)
                 return
             self._stop.wait(0.05)
         missing = [t for t, p in self._topic_publishers.items() if p.get_subscription_count() == 0]

@@ -1,4 +1,4 @@
-"""Helpers shared by the recorder and player nodes (shell: imports rclpy): QoS, parameters.
+"""Helpers shared by the recorder, the player and eye-demo (shell: imports rclpy): QoS and matching.
 
 Converts QoS profiles between rclpy and the rosbags metadata form (policy
 enums by name, durations as ``(sec, nsec)``; rmw's infinite duration stays
@@ -10,10 +10,15 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from rclpy.duration import Duration
-from rclpy.exceptions import ParameterUninitializedException
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+#: Wall time to let pass once a subscriber is seen, before sending what it must not miss, s. DDS
+#: matches the two ends separately: a reader can be in the graph (and a writer can count it) before
+#: the other end has matched it, and a sample written meanwhile reaches it late (a sim-time recorder
+#: then stamps it late) or, from a writer that had not matched it yet, never. ``ros2 bag play
+#: --delay`` exists for the same reason.
+DDS_MATCH_SETTLE_S = 0.5
 
 
 def _bag_time(duration: Duration) -> QosTime:
@@ -68,9 +73,3 @@ def subscription_qos(offered: Sequence[QoSProfile], depth: int) -> QoSProfile:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
-def string_array_parameter(node: Node, name: str) -> list[str]:
-    """A declared string-array parameter without default: its value, or [] when it was not given."""
-    try:
-        return list(node.get_parameter(name).value or [])
-    except ParameterUninitializedException:
-        return []

@@ -6,6 +6,13 @@ profile: hardware
 description: real XM430 bus and camera, plant sim as digital twin
 use_sim_time: false
 shutdown_order: [dynamixel_driver, saccade_planner]
+# DDS: this machine only, on the profile's domain (a ROS_DOMAIN_ID in the environment wins, and
+# eye-graph --domain-id over both). Vision on a second PC is an explicit opt-in: discovery_range SUBNET
+# (eye-graph --discovery-range SUBNET [--static-peer ADDRESS]) on both machines, on a trusted network:
+# this DDS build has no security plugins (README, "The network").
+network:
+  domain_id: 0
+  discovery_range: LOCALHOST
 nodes:
   - name: recorder
     package: eye_bringup
@@ -18,17 +25,24 @@ nodes:
     executable: dynamixel_driver
     parameters:
       port: /dev/ttyUSB0
-    respawn: true
+      # The tension cap: current-based position mode, Current Limit and Position D Gain from the
+      # description's safety_settings (the driver's defaults, spelled out). Firmware settings that
+      # differ refuse the torque-on; write them once, deliberately, with write_firmware_settings: true.
+      mode: current_based_position
+      write_firmware_settings: false
+      reboot_at_bring_up: false  # a motor in overload or overheating waits for an operator
+    respawn: true              # after a crash only, never after a clean stop
     respawn_delay_s: 2.0
+    respawn_max_per_minute: 3  # then eye-graph gives up, loudly
   - name: plant_twin
     package: eye_plant_sim
     executable: plant_sim
+    parameters:
+      camera_rate_hz: 0.0   # the real camera is the robot's; nothing reads a twin's rendered frames
     remappings:
       eye/orientation: eye/twin/orientation
       eye/angles: eye/twin/angles
       eye/cable_tensions: eye/twin/cable_tensions
-      eye_camera/image_raw: eye/twin/image_raw
-      eye_camera/camera_info: eye/twin/camera_info
   - name: torsion_estimator
     package: eye_vision
     executable: torsion_estimator
