@@ -253,9 +253,10 @@ class StageResult:
 
 
 def _stage(residual_of, parameters, prior: Calibration, max_nfev: int, constraints: int = 0,
-           start: np.ndarray | None = None) -> StageResult:
+           start: np.ndarray | None = None, near=None) -> StageResult:
     """Minimise ``|r(x)|² + |x|²`` and compute the posterior (module doc); the last ``constraints`` rows of
-    ``r`` are conventions (held at zero), not measurements."""
+    ``r`` are conventions (held at zero), not measurements. ``near(x)``, when given, is ``r`` for points
+    near ``x`` (the Jacobian's forward differences), e.g. with the statics started from ``x``'s solution."""
     cache: dict[bytes, np.ndarray] = {}
 
     def residual(x):
@@ -266,7 +267,7 @@ def _stage(residual_of, parameters, prior: Calibration, max_nfev: int, constrain
         return cache[key]
 
     def jacobian(x):
-        return _forward_difference(residual_of, x, residual(x))
+        return _forward_difference(residual_of if near is None else near(x), x, residual(x))
 
     result = _least_squares(residual, jacobian, len(parameters), max_nfev, start)
     data = residual(result.x)
@@ -286,9 +287,17 @@ def fit_static(nominal: EyeDescription, prior: Calibration, postures: list[Settl
     parameters = fit_parameters(prior, nominal, dynamic=False)
     residuals = StaticResiduals(nominal, postures)
 
+    def overlay(x):
+        return calibration_from(x, parameters, prior)
+
+    def near(x):
+        # A forward-difference step moves the rest by microradians: Newton from x's rest takes half the iterations.
+        rest = residuals.predict(overlay(x))[0]
+        return lambda shifted: residuals.vector(overlay(shifted), rest)
+
     def fit(start=None):
-        return _stage(lambda x: residuals.vector(calibration_from(x, parameters, prior)), parameters, prior, max_nfev,
-                      FRAME_CONSTRAINTS, start)
+        return _stage(lambda x: residuals.vector(overlay(x)), parameters, prior, max_nfev, FRAME_CONSTRAINTS, start,
+                      near)
 
     stage = fit()
     if stage.converged:
