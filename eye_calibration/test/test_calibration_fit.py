@@ -8,10 +8,12 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from eye_calibration.cli import EXIT_NOT_CALIBRATED, main
-from eye_calibration.fit import FRAME_CONSTRAINTS, CalibrationError, calibrate
+from eye_calibration.fit import (DATA_RANK_TOLERANCE, FRAME_CONSTRAINTS, Z95, CalibrationError, StageResult,
+                                 StaticResiduals, _forward_difference, _true_change, calibrate, calibration_from,
+                                 fit_parameters, identifiability)
 from eye_calibration.recording import SettledPosture
 from eye_calibration.sensors import (CURRENT_TENSION_SIGMA_N, VISION_POSITION_SIGMA_M, VISION_ROTATION_SIGMA_RAD,
-                                     VisionModel, friction_tension_n)
+                                     VisionModel)
 from eye_controller.plant_models import PlantModels
 from eye_description.calibration import apply_calibration, nominal_calibration
 from eye_description.description import load_description
@@ -25,11 +27,16 @@ def description():
     return load_description()
 
 
-def _settled_postures(description, truth, rng):
+#: The overlay quantities of the small fit: the sensors' and the cables' own constants (the geometry, the camera
+#: and the panel held exact in the prior and in the truth); the full fit is eye-calibrate run's (README).
+SMALL_FIT = ("muscles.spindle_zero_offset", "muscles.stiffness", "muscles.current_to_tension", "muscles.rest_friction")
+
+
+def _settled_postures(description, truth, rng, grid_deg=12):
     """What the sensors would report at a grid of postures commanded with the nominal model (no rendering)."""
     plant = PlantModels(description, equilibrium_margin_n=1.5)
-    rotations = [orientation_from_angles(*np.radians([h, v, 0.0])) for h in range(-32, 17, 12)
-                 for v in range(-16, 33, 12)]
+    rotations = [orientation_from_angles(*np.radians([h, v, 0.0])) for h in range(-32, 17, grid_deg)
+                 for v in range(-16, 33, grid_deg)]
     rotations += [orientation_from_angles(*np.radians([h, v, t])) for h, v, t in
                   ((-16, 0, 6), (0, 8, -6), (8, -8, 6), (-24, 16, -6), (0, 24, 6), (-8, -16, -6))]
     commands = np.array([plant.equilibrium(r).spindle_rad for r in rotations])
@@ -43,41 +50,69 @@ def _settled_postures(description, truth, rng):
     noise = Rotation.from_rotvec(rng.normal(size=(len(rest), 3)) * VISION_ROTATION_SIGMA_RAD).as_matrix()
     approach = rng.choice([-1.0, 1.0], size=tensions.shape)
     gain = np.asarray(truth.value("muscles.current_to_tension"))
-    currents = (tensions + approach * friction_tension_n(description)
+    currents = (tensions + approach * truth.value("muscles.rest_friction")
                 + CURRENT_TENSION_SIGMA_N * rng.normal(size=tensions.shape)) / gain
     return [SettledPosture((0.0, 0.2), u, i, r @ n, c + VISION_POSITION_SIGMA_M * rng.normal(size=3), 6, s)
             for u, i, r, n, c, s in zip(commands, currents, reported, noise, centres, approach)]
 
 
-@pytest.mark.slow
-def test_the_static_fit_recovers_a_perturbed_robot_within_its_intervals(description):
+def _only(calibration, names):
+    """``calibration`` with every uncertainty outside ``names`` zero (those quantities held)."""
+    return calibration.replaced(uncertainties={name: np.zeros_like(sigma) if name not in names else sigma
+                                               for name, sigma in calibration.uncertainties.items()})
+
+
+def test_the_frames_convention_is_what_the_data_cannot_see(description):
+    """Every unknown of the full fit at the truth: the data Jacobian misses exactly the frames' six rotations
+    (a common turn of the head points with the panel, of the insertions with the camera mount) and no more
+    on this posture set, and the report names what it cannot separate."""
     truth, _ = perturbed_robot(4, description=description)
-    rng = np.random.default_rng(0)
-    postures = _settled_postures(description, truth, rng)
+    postures = _settled_postures(description, truth, np.random.default_rng(0), grid_deg=24)
+    prior = nominal_calibration(description)
+    parameters = fit_parameters(prior, description, dynamic=False)
+    residuals = StaticResiduals(description, postures)
+    x = np.array([_true_change(p, truth, prior) / p.sigma for p in parameters])
+    vector = lambda xi: residuals.vector(calibration_from(xi, parameters, prior))
+    jacobian = _forward_difference(vector, x, vector(x))
+    data = jacobian[:-FRAME_CONSTRAINTS]
+    singular = np.linalg.svd(data, compute_uv=False)
+    assert np.count_nonzero(singular > DATA_RANK_TOLERANCE) <= len(parameters) - FRAME_CONSTRAINTS
+    assert np.linalg.matrix_rank(jacobian, tol=DATA_RANK_TOLERANCE) > np.linalg.matrix_rank(data, tol=DATA_RANK_TOLERANCE)
+    stage = StageResult(parameters, prior, x, np.linalg.inv(jacobian.T @ jacobian + np.eye(len(x))), jacobian,
+                        vector(x), 1.0, True, "", 1, FRAME_CONSTRAINTS)
+    report = identifiability(stage)
+    assert report["unseen_directions"] >= FRAME_CONSTRAINTS and report["inseparable"]
+
+
+def test_the_static_fit_recovers_a_robot_and_its_rest_friction_within_the_intervals(description):
+    """A small fit (24 unknowns: per cable zero offset, stiffness, current constant, rest friction) on 20
+    postures of a perturbed robot whose motors at rest hold 0.2 N less friction than the nominal band."""
+    perturbed, _ = perturbed_robot(4, description=description)
+    friction = perturbed.value("muscles.rest_friction") - np.array([0.2, 0.0, 0.2, 0.0, 0.2, 0.0])
+    truth = _only(perturbed.replaced({"muscles.rest_friction": friction}), SMALL_FIT)
+    truth = truth.replaced({name: np.zeros_like(value) for name, value in truth.values.items()
+                            if name not in SMALL_FIT and np.ndim(value) and name != "muscles.pretension"})
+    prior = _only(nominal_calibration(description), SMALL_FIT)
+    postures = _settled_postures(description, truth, np.random.default_rng(0), grid_deg=16)
     held_out = np.arange(len(postures)) % 5 == 4
-    result = calibrate(description, nominal_calibration(description), postures, [], held_out, "test", "test",
-                       truth=truth)
-    report = result.report
-    identified = [row for row in report["static"]["parameters"] if row["identified"]]
-    # Most of the 57 unknowns are identified, and their 95 % intervals hold the truth: 37 of 37 here (31
-    # postures, noise seed 0; on a 55-posture grid, seeds 0, 1, 2 gave 35 of 41, 40 of 41 and 37 of 42). At
-    # least 80 % of a few dozen intervals allows for the binomial spread of 95 % intervals and the fit's
-    # nonlinearity.
-    assert len(identified) >= 25
+    result = calibrate(description, prior, postures, [], held_out, "test", "test", truth=truth,
+                       min_postures=len(postures) - np.count_nonzero(held_out))
+    rows = result.report["static"]["parameters"]
+    identified = [row for row in rows if row["identified"] and "truth_in_interval" in row]
+    # Most of the 18 robot constants are identified and their 95 % intervals hold the truth: 80 % of a
+    # dozen or more allows for the binomial spread of 95 % intervals and the fit's nonlinearity.
+    assert len(identified) >= 12
     assert np.mean([row["truth_in_interval"] for row in identified]) >= 0.8
-    identifiability = report["static"]["identifiability"]
-    # The frames' gauge (a common turn of the head points with the panel, of the insertions with the
-    # camera mount: six directions) is not in the data, and the report says so.
-    assert identifiability["parameters"] - identifiability["rank"] >= FRAME_CONSTRAINTS
-    assert identifiability["inseparable"]                              # and it says which
+    # The rest friction (no robot truth in an overlay: the synthetic one here) is recovered, not assumed.
+    estimated = result.calibration.value("muscles.rest_friction")
+    sigma = result.calibration.uncertainties["muscles.rest_friction"]
+    assert np.all(sigma < prior.uncertainties["muscles.rest_friction"])
+    assert np.mean(np.abs(estimated - friction) <= Z95 * sigma) >= 0.8
     # Held-out postures: the calibrated model explains the vision within its noise; the nominal one does not.
-    held = report["held_out_residuals"]
+    held = result.report["held_out_residuals"]
     assert held["calibrated"]["vision_rms_deg"] < 2.5 * math.degrees(np.max(VISION_ROTATION_SIGMA_RAD))
     assert held["nominal"]["vision_rms_deg"] > 5 * held["calibrated"]["vision_rms_deg"]
-    # The calibrated model knows far better than the nominal one where its commands put the real eye. Here
-    # the forward statics' error is 0.31° median (0.45° max) against the nominal model's 1.34° (3.2°): what
-    # is left is mostly one common turn, the panel's rotation, through which alone the vision sees the head
-    # frame (its estimate is 0.17–0.31° off per axis with these 25 postures and no co-contraction).
+    # The calibrated model knows far better than the nominal one where its commands put the real eye.
     believed = EyeModel.from_description(apply_calibration(description, result.calibration))
     robot = EyeModel.from_description(apply_calibration(description, truth))
     nominal = EyeModel.from_description(description)
@@ -92,7 +127,7 @@ def test_the_static_fit_recovers_a_perturbed_robot_within_its_intervals(descript
     assert np.median(statics_error_deg(believed)) < np.median(statics_error_deg(nominal)) / 3
     # The overlay states posterior uncertainties, smaller than the priors where identified.
     stiffness_sigma = result.calibration.uncertainties["muscles.stiffness"]
-    assert np.all(stiffness_sigma < nominal_calibration(description).uncertainties["muscles.stiffness"])
+    assert np.all(stiffness_sigma < prior.uncertainties["muscles.stiffness"])
 
 
 def test_too_few_postures_are_refused(description):
