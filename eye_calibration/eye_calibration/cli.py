@@ -26,13 +26,13 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse
-import json
 import sys
 import time
 
 import numpy as np
 
 from eye_description.calibration import nominal_calibration, write_calibration
+from eye_description.cli_output import print_result
 from eye_description.description import EyeDescription, load_description
 from eye_description.fields import DescriptionError
 from eye_plant_sim.robot import load_robot_description
@@ -141,13 +141,10 @@ def main(argv=None) -> int:
     except (CalibrationError, DescriptionError) as error:
         result = {"converged": False, "error": str(error), "out": None}
         status = EXIT_NOT_CALIBRATED if isinstance(error, CalibrationError) else 2
-    if args.json:
-        print(json.dumps(result))
-    elif status:
+    if status and not args.json:
         print(f"eye-calibrate: {result['error']} (nothing written)", file=sys.stderr)
     else:
-        for key, value in result.items():
-            print(f"{key}: {value}")
+        print_result(result, args.json)
     return status
 
 
