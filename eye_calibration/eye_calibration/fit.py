@@ -70,9 +70,6 @@ from .sensors import (VISION_POSITION_SIGMA_M, VISION_ROTATION_SIGMA_RAD, Vision
 IDENTIFIED_RATIO = 0.5
 #: Posterior variance (as a fraction of the prior's) above which a direction counts as not separated by the data.
 INSEPARABLE_VARIANCE = 0.25
-#: Unknowns that a simulated robot's overlay does not set: the friction a motor at rest holds is whatever its
-#: stop left (the motor model's, within its Coulomb band), so no true value exists to compare with.
-UNSET_BY_ROBOT = ("muscles.rest_friction",)
 #: z of a two-sided 95 % interval.
 Z95 = 1.959963984540054
 #: Forward-difference step of the Jacobian, in prior standard deviations.
@@ -120,7 +117,7 @@ def fit_parameters(prior: Calibration, description: EyeDescription, dynamic: boo
                 if sigma[name] > 0]
     parameters = []
     for m, muscle in enumerate(MUSCLES):
-        for key in ("spindle_zero_offset", "stiffness", "current_to_tension", "rest_friction"):
+        for key in ("spindle_zero_offset", "stiffness", "current_to_tension"):
             parameters.append(FitParameter(f"muscles.{muscle}.{key}", f"muscles.{key}", (m,),
                                            float(sigma[f"muscles.{key}"][m])))
         for axis, direction in zip(("east", "north"), _tangents(description.muscles.insertion_eye_m[m])):
@@ -203,9 +200,8 @@ class StaticResiduals:
         """Normalised residuals by sensor: ``vision`` (P, 3), ``position`` (P, 3), ``tension`` (P, 6)."""
         rotations, tensions, reported, centres = self.predict(calibration, start)
         vision = Rotation.from_matrix(np.swapaxes(reported, -1, -2) @ self.data.vision_rotations).as_rotvec()
-        measured = tension_from_current(calibration.value("muscles.current_to_tension"),
-                                        calibration.value("muscles.rest_friction"), self.data.current_a,
-                                        self.data.approach)
+        measured = tension_from_current(self.nominal, calibration.value("muscles.current_to_tension"),
+                                        self.data.current_a, self.data.approach)
         return {"vision": vision / (VISION_ROTATION_SIGMA_RAD * self.scale["vision"]),
                 "position": (self.data.camera_in_panel_m - centres) / (VISION_POSITION_SIGMA_M * self.scale["position"]),
                 "tension": (measured - tensions) / (self.tension_sigma_n * self.scale["tension"]),
@@ -464,7 +460,7 @@ def parameter_table(stage: StageResult, truth: Calibration | None = None) -> lis
                "prior_sigma": parameter.sigma, "sigma": float(sigma),
                "interval_95_minus_nominal": [float(estimate_change - Z95 * sigma), float(estimate_change + Z95 * sigma)],
                "identified": bool(sigma < IDENTIFIED_RATIO * parameter.sigma)}
-        if truth is not None and parameter.name not in UNSET_BY_ROBOT:
+        if truth is not None:
             true_change = _true_change(parameter, truth, stage.prior)
             row["truth_minus_nominal"] = true_change
             row["truth_in_interval"] = bool(abs(true_change - estimate_change) <= Z95 * sigma)

@@ -24,16 +24,13 @@
   ``σ = pulse/√12`` (0.025°).
 - **Currents**: Present Current in units of 2.69 mA, and between current and tension the motor
   model's Coulomb friction (:mod:`eye_plant_sim.motor`). A servo at rest holds its load with the
-  friction torque it stopped with, near its limit against the direction it last moved:
-  ``t = c·i − s·f``, with ``s`` the sign of the spindle's last motion (+ winding in) and ``f`` the
-  overlay's ``rest_friction`` per motor, nominally ``τc/r_s`` = 1.3 N (0.02 N·m at the 15 mm
-  spindle). The sign is known from the data; the magnitude is not: measured on a perturbed
-  robot's calibration run (52 postures), ``c·i − t`` was +1.31 N after winding in and −1.18 to
-  −1.32 N after unwinding, by motor, each with a standard deviation of 0.06–0.44 N. So the fit
-  estimates ``f`` per motor (prior ``τc/r_s`` ± 25 %, ``config/tolerances.yaml``), which the two
-  signs among the postures separate from the zero offset and ``c`` (with ``f`` held at ``τc/r_s``
-  the stiffnesses of a perturbed robot came out 8–16 N/m low, outside their intervals). :func:`current_tension_sigma_n` is 0.3 N with the
-  approach known and ``τc/r_s`` (every stop at one end of the band or the other) when it is not.
+  friction torque it stopped with, and it stops with the friction at its limit against the
+  direction it last moved: ``t = c·i − s·τc/r_s``, with ``s`` the sign of the spindle's last
+  motion (+ winding in) and ``τc/r_s`` 1.3 N (0.02 N·m at the 15 mm spindle). Measured on a
+  perturbed robot's calibration run (52 postures): ``c·i − t`` was +1.31 N after winding in and
+  −1.18 to −1.32 N after unwinding, each with a standard deviation of 0.06–0.44 N; so
+  :func:`current_tension_sigma_n` is 0.3 N with the approach known and ``τc/r_s`` (every stop at
+  one end of the band or the other) when it is not.
 """
 
 from __future__ import annotations
@@ -42,7 +39,6 @@ import math
 
 import numpy as np
 
-from eye_description.calibration import nominal_rest_friction
 from eye_description.camera import CameraSpec, PanelSpec
 from eye_description.description import EyeDescription
 from eye_plant_sim import so3
@@ -62,15 +58,19 @@ def encoder_sigma_rad(description: EyeDescription) -> float:
 CURRENT_TENSION_SIGMA_N = 0.3
 
 
+def friction_tension_n(description: EyeDescription) -> float:
+    """The band of dry friction between current and tension at rest, ``τc / r_s`` (N)."""
+    return description.motor.coulomb_friction_n_m / description.cables.spindle_radius_m
+
+
 def current_tension_sigma_n(description: EyeDescription, approach: np.ndarray) -> np.ndarray:
     """Standard deviation of each tension read from Present Current (module doc), N, by approach sign."""
-    return np.where(np.asarray(approach) != 0, CURRENT_TENSION_SIGMA_N, nominal_rest_friction(description))
+    return np.where(np.asarray(approach) != 0, CURRENT_TENSION_SIGMA_N, friction_tension_n(description))
 
 
-def tension_from_current(current_to_tension, rest_friction_n, current_a, approach) -> np.ndarray:
-    """Tensions (N) of motors at rest from their currents: ``c·i − s·f`` (module doc), ``f`` (6,) the
-    overlay's ``rest_friction``."""
-    return np.asarray(current_to_tension) * current_a - np.asarray(approach) * np.asarray(rest_friction_n)
+def tension_from_current(description: EyeDescription, current_to_tension, current_a, approach) -> np.ndarray:
+    """Tensions (N) of motors at rest from their currents: ``c·i − s·τc/r_s`` (module doc)."""
+    return np.asarray(current_to_tension) * current_a - np.asarray(approach) * friction_tension_n(description)
 
 
 class VisionModel:

@@ -8,12 +8,12 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from eye_calibration.cli import EXIT_NOT_CALIBRATED, main
-from eye_calibration.fit import (DATA_RANK_TOLERANCE, FRAME_CONSTRAINTS, Z95, CalibrationError, StageResult,
+from eye_calibration.fit import (DATA_RANK_TOLERANCE, FRAME_CONSTRAINTS, CalibrationError, StageResult,
                                  StaticResiduals, _forward_difference, _true_change, calibrate, calibration_from,
                                  fit_parameters, identifiability)
 from eye_calibration.recording import SettledPosture
 from eye_calibration.sensors import (CURRENT_TENSION_SIGMA_N, VISION_POSITION_SIGMA_M, VISION_ROTATION_SIGMA_RAD,
-                                     VisionModel)
+                                     VisionModel, friction_tension_n)
 from eye_controller.plant_models import PlantModels
 from eye_description.calibration import apply_calibration, nominal_calibration
 from eye_description.description import load_description
@@ -27,9 +27,9 @@ def description():
     return load_description()
 
 
-#: The overlay quantities of the small fit: the sensors' and the cables' own constants (the geometry, the camera
-#: and the panel held exact in the prior and in the truth); the full fit is eye-calibrate run's (README).
-SMALL_FIT = ("muscles.spindle_zero_offset", "muscles.stiffness", "muscles.current_to_tension", "muscles.rest_friction")
+#: The overlay quantities of the small fit: the cables' and the current sensors' own constants (the geometry, the
+#: camera and the panel held exact in the prior and in the truth); the full fit is eye-calibrate run's (README).
+SMALL_FIT = ("muscles.spindle_zero_offset", "muscles.stiffness", "muscles.current_to_tension")
 
 
 def _settled_postures(description, truth, rng, grid_deg=12):
@@ -50,7 +50,7 @@ def _settled_postures(description, truth, rng, grid_deg=12):
     noise = Rotation.from_rotvec(rng.normal(size=(len(rest), 3)) * VISION_ROTATION_SIGMA_RAD).as_matrix()
     approach = rng.choice([-1.0, 1.0], size=tensions.shape)
     gain = np.asarray(truth.value("muscles.current_to_tension"))
-    currents = (tensions + approach * truth.value("muscles.rest_friction")
+    currents = (tensions + approach * friction_tension_n(description)
                 + CURRENT_TENSION_SIGMA_N * rng.normal(size=tensions.shape)) / gain
     return [SettledPosture((0.0, 0.2), u, i, r @ n, c + VISION_POSITION_SIGMA_M * rng.normal(size=3), 6, s)
             for u, i, r, n, c, s in zip(commands, currents, reported, noise, centres, approach)]
@@ -84,12 +84,11 @@ def test_the_frames_convention_is_what_the_data_cannot_see(description):
     assert report["unseen_directions"] >= FRAME_CONSTRAINTS and report["inseparable"]
 
 
-def test_the_static_fit_recovers_a_robot_and_its_rest_friction_within_the_intervals(description):
-    """A small fit (24 unknowns: per cable zero offset, stiffness, current constant, rest friction) on 20
-    postures of a perturbed robot whose motors at rest hold 0.2 N less friction than the nominal band."""
+def test_the_static_fit_recovers_a_perturbed_robot_within_its_intervals(description):
+    """A small fit (18 unknowns: per cable zero offset, stiffness, current constant) on 20 postures of a
+    perturbed robot."""
     perturbed, _ = perturbed_robot(4, description=description)
-    friction = perturbed.value("muscles.rest_friction") - np.array([0.2, 0.0, 0.2, 0.0, 0.2, 0.0])
-    truth = _only(perturbed.replaced({"muscles.rest_friction": friction}), SMALL_FIT)
+    truth = _only(perturbed, SMALL_FIT)
     truth = truth.replaced({name: np.zeros_like(value) for name, value in truth.values.items()
                             if name not in SMALL_FIT and np.ndim(value) and name != "muscles.pretension"})
     prior = _only(nominal_calibration(description), SMALL_FIT)
@@ -103,11 +102,6 @@ def test_the_static_fit_recovers_a_robot_and_its_rest_friction_within_the_interv
     # dozen or more allows for the binomial spread of 95 % intervals and the fit's nonlinearity.
     assert len(identified) >= 12
     assert np.mean([row["truth_in_interval"] for row in identified]) >= 0.8
-    # The rest friction (no robot truth in an overlay: the synthetic one here) is recovered, not assumed.
-    estimated = result.calibration.value("muscles.rest_friction")
-    sigma = result.calibration.uncertainties["muscles.rest_friction"]
-    assert np.all(sigma < prior.uncertainties["muscles.rest_friction"])
-    assert np.mean(np.abs(estimated - friction) <= Z95 * sigma) >= 0.8
     # Held-out postures: the calibrated model explains the vision within its noise; the nominal one does not.
     held = result.report["held_out_residuals"]
     assert held["calibrated"]["vision_rms_deg"] < 2.5 * math.degrees(np.max(VISION_ROTATION_SIGMA_RAD))

@@ -8,8 +8,8 @@ from scipy.spatial.transform import Rotation
 
 from eye_calibration.recording import ExtractionConfig, Recording, extract
 from eye_calibration.sensors import (CURRENT_TENSION_SIGMA_N, VISION_ROTATION_SIGMA_RAD, VisionModel, camera_in_panel,
-                                     tension_from_current)
-from eye_description.calibration import apply_calibration, nominal_calibration, nominal_rest_friction
+                                     friction_tension_n, tension_from_current)
+from eye_description.calibration import apply_calibration, nominal_calibration
 from eye_description.description import load_description
 from eye_plant_sim.eye_camera import EyeCamera
 from eye_plant_sim.motor import MotorBank, OperatingMode
@@ -54,10 +54,10 @@ def test_a_motor_at_rest_holds_its_load_with_the_friction_against_its_last_motio
                   load_torque_nm=tension * r_s)
     assert abs(bank.velocity_rad_s[0]) < 1e-6
     gain = motor.torque_constant_n_m_per_a / r_s
-    read = tension_from_current([gain], [nominal_rest_friction(description)], bank.current_a, [approach])[0]
+    read = tension_from_current(description, [gain], bank.current_a, [approach])[0]
     assert read == pytest.approx(tension, abs=CURRENT_TENSION_SIGMA_N)
     # Ignoring the friction's direction would be off by its whole band, 1.3 N.
-    assert abs(gain * bank.current_a[0] - tension) == pytest.approx(nominal_rest_friction(description), rel=0.2)
+    assert abs(gain * bank.current_a[0] - tension) == pytest.approx(friction_tension_n(description), rel=0.2)
 
 
 def _recording(drift_second_hold: bool):

@@ -18,7 +18,6 @@ Layout (all sections and leaves required; nothing falls back to a default)::
         insertion_correction:  {value: [0, 0, 0], unit: m, ...} # eye frame; moved along the globe
         head_point_correction: {value: [0, 0, 0], unit: m, ...} # head frame
         current_to_tension:  {value: 86.96, unit: N/A, ...}     # cable tension per motor current at rest
-        rest_friction:       {value: 1.33, unit: N, ...}        # friction of a motor at rest, against its last motion
       ...
     eyeball:
       damping_scale: {value: 1.0, unit: "1", ...}               # × the nominal damping
@@ -115,9 +114,6 @@ PARAMETERS: tuple[Parameter, ...] = (
     Parameter("muscles", "head_point_correction", "m", (3,), -0.05, 0.05, True, "move of the head point, head frame"),
     Parameter("muscles", "current_to_tension", "N/A", (), 0.0, 1e4, False,
               "cable tension per motor current of a motor at rest (Kt / spindle radius)"),
-    Parameter("muscles", "rest_friction", "N", (), 0.0, 100.0, True,
-              "dry friction between current and tension of a motor at rest, against its last motion: "
-              "t = c i - s f, s the sign of that motion (Coulomb friction / spindle radius nominally)"),
     Parameter("eyeball", "damping_scale", "1", (), 0.0, 10.0, False, "factor on the nominal damping"),
     Parameter("eyeball", "inertia_scale", "1", (), 0.0, 10.0, False, "factor on the nominal principal inertia"),
     Parameter("camera", "mount_rotation", "rad", (3,), -0.5, 0.5, True,
@@ -164,7 +160,7 @@ class Calibration:
 class Tolerances:
     """The standard uncertainties of the nominal description (``config/tolerances.yaml``), SI.
 
-    Relative entries (``stiffness``, ``damping``, ``inertia``, ``current_to_tension``, ``rest_friction``) are
+    Relative entries (``stiffness``, ``damping``, ``inertia``, ``current_to_tension``) are
     fractions of the nominal value.
     """
 
@@ -178,7 +174,6 @@ class Tolerances:
     panel_position_m: float
     panel_rotation_rad: float
     current_to_tension: float
-    rest_friction: float
     provenance: Mapping[str, Provenance]
 
 
@@ -202,7 +197,6 @@ def load_tolerances(path: str | Path | None = None) -> Tolerances:
         panel_position_m=t.number("panel_position", "m", 0.0, 0.1),
         panel_rotation_rad=t.number("panel_rotation", "rad", 0.0, 0.2),
         current_to_tension=t.number("current_to_tension", "1", 0.0, 0.9),
-        rest_friction=t.number("rest_friction", "1", 0.0, 1.0),
         provenance=fields.provenance,
     )
 
@@ -210,11 +204,6 @@ def load_tolerances(path: str | Path | None = None) -> Tolerances:
 def nominal_current_to_tension(description) -> float:
     """Tension per current of a motor at rest, N/A: ``Kt / r_s`` (output torque constant over spindle radius)."""
     return description.motor.torque_constant_n_m_per_a / description.cables.spindle_radius_m
-
-
-def nominal_rest_friction(description) -> float:
-    """Tension the dry friction of a motor at rest can hold, N: Coulomb friction over the spindle radius."""
-    return description.motor.coulomb_friction_n_m / description.cables.spindle_radius_m
 
 
 def nominal_calibration(description, tolerances: Tolerances | None = None) -> Calibration:
@@ -225,12 +214,10 @@ def nominal_calibration(description, tolerances: Tolerances | None = None) -> Ca
     stiffness = float(np.mean(cables.stiffness_n_per_m))
     pretension = float(np.mean(cables.pretension_n))
     gain = nominal_current_to_tension(description)
-    friction = nominal_rest_friction(description)
     values = {
         "muscles.spindle_zero_offset": np.zeros(n), "muscles.stiffness": np.full(n, stiffness),
         "muscles.pretension": np.full(n, pretension), "muscles.insertion_correction": np.zeros((n, 3)),
         "muscles.head_point_correction": np.zeros((n, 3)), "muscles.current_to_tension": np.full(n, gain),
-        "muscles.rest_friction": np.full(n, friction),
         "eyeball.damping_scale": np.array(1.0), "eyeball.inertia_scale": np.array(1.0),
         "camera.mount_rotation": np.zeros(3), "panel.position_correction": np.zeros(3),
         "panel.rotation_correction": np.zeros(3),
@@ -242,7 +229,6 @@ def nominal_calibration(description, tolerances: Tolerances | None = None) -> Ca
         "muscles.insertion_correction": np.full((n, 3), tol.geometry_m),
         "muscles.head_point_correction": np.full((n, 3), tol.geometry_m),
         "muscles.current_to_tension": np.full(n, tol.current_to_tension * gain),
-        "muscles.rest_friction": np.full(n, tol.rest_friction * friction),
         "eyeball.damping_scale": np.array(tol.damping), "eyeball.inertia_scale": np.array(tol.inertia),
         "camera.mount_rotation": np.full(3, tol.camera_rotation_rad),
         "panel.position_correction": np.full(3, tol.panel_position_m),

@@ -29,7 +29,7 @@ def test_written_overlay_reads_back_with_every_value_unit_uncertainty_and_source
     data = yaml.safe_load(nominal_file.read_text())
     leaves = [data["muscles"][m][p.key] for p in PARAMETERS if p.per_muscle for m in MUSCLES]
     leaves += [data[p.section][p.key] for p in PARAMETERS if not p.per_muscle]
-    assert len(leaves) == 6 * 7 + 5          # seven per muscle, five of the eyeball, camera and panel
+    assert len(leaves) == 6 * 6 + 5
     assert all(set(leaf) == {"value", "unit", "uncertainty", "source"} for leaf in leaves)
     calibration = load_calibration(nominal_file, description)
     original = nominal_calibration(description)
@@ -151,8 +151,8 @@ def test_perturbations_move_one_uncertain_scalar_by_one_sigma(description):
     prior = nominal_calibration(description)
     perturbations = list(one_sigma_perturbations(prior))
     # 6 zero offsets, 6 stiffnesses, 18 + 18 insertion and head-point coordinates, 6 current constants,
-    # 6 rest frictions, 2 eyeball scales, 3 + 3 + 3 camera and panel components; the pretension is exact (σ = 0).
-    assert len(perturbations) == 71
+    # 2 eyeball scales, 3 + 3 + 3 camera and panel components; the pretension is exact (σ = 0).
+    assert len(perturbations) == 65
     label, moved = perturbations[7]
     assert label == "muscles.LR.stiffness"
     changed = moved.value("muscles.stiffness") - prior.value("muscles.stiffness")

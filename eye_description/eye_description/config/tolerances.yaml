@@ -53,11 +53,3 @@ tolerances:
     source: >-
       the XM430's torque constant (stall torque / stall current, e-manual) taken as exact at the output,
       with the spindle radius; 5 % covers motor-to-motor spread of the current sense and the winding radius
-  rest_friction:
-    value: 0.25
-    unit: "1"
-    source: >-
-      a motor at rest holds its load with the dry friction it stopped with, against its last motion, at most
-      the motor model's Coulomb friction over the spindle radius (1.3 N); measured on a perturbed robot's
-      calibration run, 1.18-1.32 N by motor and direction (eye_calibration README): its mean magnitude is
-      known to about a quarter of the band
