@@ -230,6 +230,9 @@ def batch(args) -> dict:
 # -- the closed loop: corrective saccades and adaptation (issue 11) ------------------------------------
 #: Trials whose medians ``adaptation_summary`` reports, in order.
 ADAPTATION_WINDOW = 20
+#: Issue 11's acceptance: after at most one corrective saccade, the final error within this in ≥ 95 % of trials, deg
+#: (``within_acceptance_fraction``, whatever ``--correction-threshold-deg`` is).
+ACCEPTANCE_ERROR_DEG = 0.3
 
 
 def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pairs) -> dict:
@@ -304,6 +307,8 @@ def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pair
         "corrective_refusals": corrective_refusals,
         "faults": faults,
         "within_threshold_fraction": float(np.mean(final_errors <= args.correction_threshold_deg)),
+        "within_acceptance_fraction": float(np.mean(final_errors <= ACCEPTANCE_ERROR_DEG)),
+        "final_error_per_trial_deg": final_errors.tolist(),
         "correction_threshold_deg": args.correction_threshold_deg,
         "slack_events": slack,
         "n": args.n, "executed": len(runs), "refusals": refusals, "seed": args.seed, "torsion": args.torsion,

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 EYE_PLAN = str(Path(sys.executable).parent / "eye-plan")
@@ -109,3 +110,22 @@ def test_a_bad_robot_file_is_refused_with_the_field_named(perturbed_robot_file, 
                                text=True, timeout=600)
     assert completed.returncode == 2
     assert "muscles.IR.stiffness.value" in completed.stderr and completed.stdout == ""
+
+
+@pytest.mark.slow
+def test_closed_loop_batch_corrects_the_misses_adapts_and_keeps_every_cable_taut(perturbed_robot_file):
+    """Nominal plans on another robot, with the margins, a corrective saccade and adaptation (issue 11 §3)."""
+    result = run_json("batch", "--n", "4", "--min-amp", "5", "--max-amp", "20", "--seed", "4",
+                      "--robot", str(perturbed_robot_file), "--correct", "--adapt", "--uncertainty-z", "2",
+                      "--margin-n", "1", "--correction-threshold-deg", "0.15")
+    assert result["correct"] and result["adapt"] and result["faults"] == 0
+    executed = result["executed"]
+    assert len(result["adaptation"]) == len(result["final_error_per_trial_deg"]) == executed == 4
+    primary, final = np.array(result["adaptation"]), np.array(result["final_error_per_trial_deg"])
+    # A primary miss beyond the threshold gets one corrective saccade, which lands closer than the primary did.
+    missed = primary > 0.15
+    assert result["corrective_saccades"] == np.count_nonzero(missed) > 0
+    assert np.all(final[missed] < primary[missed])
+    assert result["within_acceptance_fraction"] == np.mean(final <= 0.3)
+    # The margins: no cable below the minimum tension in any sample of either saccade.
+    assert result["slack_events"] == 0
