@@ -9,12 +9,15 @@ STAMP := $(VENV)/.installed
 
 venv: $(STAMP)
 
-# The venv is rebuilt when the pins or any package's setup.py change. --no-compile: Python compiles
-# each module on its first import, so the thousands that nothing imports are never compiled.
+# The venv is rebuilt when the pins or any package's setup.py change. pip installs uv (pinned here,
+# a tool like pip itself), and uv installs the pins: the same versions as pip resolves, several
+# times faster. Like pip with --no-compile, uv leaves modules to be compiled on their first import.
+UV := uv==0.13.8
 $(STAMP): requirements.txt $(foreach p,$(PACKAGES),$(p)/setup.py)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-compile -r requirements.txt
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation $(foreach p,$(PACKAGES),-e $(p))
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-compile $(UV)
+	$(BIN)/uv pip install --quiet --python $(BIN)/python -r requirements.txt
+	$(BIN)/uv pip install --quiet --python $(BIN)/python --no-deps --no-build-isolation $(foreach p,$(PACKAGES),-e $(p))
 	touch $(STAMP)
 
 demo: venv
