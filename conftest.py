@@ -1,18 +1,21 @@
 """Test-session setup shared by every test in the repository.
 
-DDS isolation: each pytest session picks a random ``ROS_DOMAIN_ID`` and keeps
-discovery on localhost, before anything imports rclpy, so two test runs on one
-machine never see each other's topics. Child processes inherit both. Under
-pytest-xdist the run's workers share one random base and take domains
-:data:`DOMAINS_PER_WORKER` apart (eye-demo also uses the next domain, for Nori's graph).
+DDS isolation: each test process (the session, or each pytest-xdist worker) leases
+:data:`DOMAINS_PER_WORKER` consecutive ``ROS_DOMAIN_ID`` values that no other test
+process on the machine holds, and keeps discovery on localhost, before anything
+imports rclpy, so two test runs on one machine never see each other's topics.
+Child processes inherit both. A lease is an ``flock`` on one file per domain,
+which the kernel drops when the process ends, so a killed run leaves nothing held.
 """
 
 from __future__ import annotations
 
+import fcntl
 import os
 import random
 import signal
 import subprocess
+import tempfile
 import time
 from pathlib import Path
 from typing import Callable, Iterator
@@ -23,17 +26,42 @@ from eye_bringup.graph import resolve_executable
 
 #: Domains each test process may use: its own and the next (eye-demo runs Nori's graph there).
 DOMAINS_PER_WORKER = 2
+#: The domains tests lease from; manual graph runs stay above them.
+TEST_DOMAINS = range(1, 101)
+#: Where the per-domain lock files live (shared by every checkout on the machine).
+DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / "eye-ros-test-domains"
+
+_domain_leases: list[int] = []  # the open lock files' descriptors, held until the process exits
 
 
-def _session_domain_id() -> int:
-    """A random domain in 1..100, or under xdist the run's random base plus this worker's offset."""
-    worker, run = os.environ.get("PYTEST_XDIST_WORKER"), os.environ.get("PYTEST_XDIST_TESTRUNUID")
-    if worker is None or run is None:
-        return random.SystemRandom().randint(1, 100)
-    return 1 + int(run, 16) % 90 + DOMAINS_PER_WORKER * int(worker.removeprefix("gw"))
+def _lease(domain: int) -> int | None:
+    """An open descriptor holding ``domain``'s lock, or None if another process holds it."""
+    fd = os.open(DOMAIN_LOCK_DIR / f"{domain}.lock", os.O_CREAT | os.O_RDWR, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        return None
+    return fd
 
 
-os.environ["ROS_DOMAIN_ID"] = str(_session_domain_id())
+def _lease_domains() -> int:
+    """Lease :data:`DOMAINS_PER_WORKER` consecutive free domains, tried in random order; the first."""
+    DOMAIN_LOCK_DIR.mkdir(exist_ok=True)
+    firsts = list(TEST_DOMAINS)[: len(TEST_DOMAINS) - DOMAINS_PER_WORKER + 1]
+    random.SystemRandom().shuffle(firsts)
+    for first in firsts:
+        fds = [_lease(first + k) for k in range(DOMAINS_PER_WORKER)]
+        if None not in fds:
+            _domain_leases.extend(fds)
+            return first
+        for fd in fds:
+            if fd is not None:
+                os.close(fd)
+    raise RuntimeError(f"every ROS domain in {TEST_DOMAINS} is held by another test process ({DOMAIN_LOCK_DIR})")
+
+
+os.environ["ROS_DOMAIN_ID"] = str(_lease_domains())
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "0")
 os.environ["PYTHONUNBUFFERED"] = "1"
