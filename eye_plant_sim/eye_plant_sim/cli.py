@@ -18,6 +18,12 @@ exactly one JSON object on stdout):
   same for the force along the wrap alone (``..._wrap_only``).
 - ``equilibrium``, ``step``, ``range``, ``workspace``, ``half-angle`` take ``--pulleys none|fixed|active``
   (the rectus cable routing) and ``--pulley-muscles M ...``.
+- ``head-step [--angle-deg 20] [--ideal-motors]``: paper 001 Figs 5–7 on the eye–head pair
+  (:mod:`eye_plant_sim.head`): a torque step that holds the head ``--angle-deg`` to the left, the
+  eye's motors held; keys ``overshoot_pct``, ``settling_time_ms`` (the head's, 2 %),
+  ``eye_settling_time_ms`` (the eye's own step of the same angle), ``eye_lag_ms`` (how far the
+  dragged eye trails the head), and ``eye_step_head_motion`` (the head's turn when only the eye
+  steps, beside the thesis's 0.0007°).
 - ``nori-sweep``: the geometry × amplitude sweep of the two-tendon eye's model (22).
 - ``bench``: ``real_time_factor`` of one eye at 1 kHz (wrapped cables) and ``batch_eye_steps_per_s``.
 """
@@ -123,6 +129,21 @@ def cmd_workspace(args) -> dict:
             "min_tension_n": np.where(workspace.feasible, workspace.min_tension_n, -1.0).tolist()}
 
 
+def cmd_head_step(args) -> dict:
+    from eye_description.head import load_head
+
+    from .head import HeadModel, eye_step_head_motion, head_step_response
+
+    description = load_description(with_camera=False)
+    eye = EyeModel.from_description(description)
+    head = HeadModel.from_spec(load_head().head)
+    motor = None if args.ideal_motors else description.motor
+    response = head_step_response(eye, head, motor, args.angle_deg, args.duration_s)
+    motion = eye_step_head_motion(eye, head, motor, args.angle_deg)
+    return {"angle_deg": args.angle_deg, "motors_in_loop": not args.ideal_motors, **response.as_dict(),
+            "eye_step_head_motion": motion.as_dict()}
+
+
 def cmd_nori_sweep(args) -> dict:
     result = sweep(length_constraint=args.length_constraint, cycles=args.cycles)
     return {"length_constraint": args.length_constraint, "cycles": args.cycles,
@@ -207,6 +228,10 @@ def build_parser() -> argparse.ArgumentParser:
     for axis, default in (("horizontal", (-60.0, 60.0, 10.0)), ("vertical", (-45.0, 45.0, 15.0)),
                           ("torsion", (0.0, 0.0, 1.0))):
         workspace.add_argument(f"--{axis}", nargs=3, type=float, default=default, metavar=("MIN", "MAX", "STEP"))
+    head_step = add("head-step", cmd_head_step, "paper 001 Figs 5-7: head torque step, eye dragged; eye step, head")
+    head_step.add_argument("--angle-deg", type=float, default=20.0, help="the head's (and the eye's) step, deg left")
+    head_step.add_argument("--duration-s", type=float, default=4.0)
+    head_step.add_argument("--ideal-motors", action="store_true", help="the eye's spindles step at once (no XM430s)")
     nori_sweep = add("nori-sweep", cmd_nori_sweep, "geometry x amplitude sweep of model (22)")
     nori_sweep.add_argument("--length-constraint", choices=LENGTH_CONSTRAINTS, default="pulled")
     nori_sweep.add_argument("--cycles", type=int, default=8)
