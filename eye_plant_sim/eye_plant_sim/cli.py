@@ -24,6 +24,10 @@ exactly one JSON object on stdout):
   ``eye_settling_time_ms`` (the eye's own step of the same angle), ``eye_lag_ms`` (how far the
   dragged eye trails the head), and ``eye_step_head_motion`` (the head's turn when only the eye
   steps, beside the thesis's 0.0007°).
+- ``imu-drift [--duration-s 60] [--units 20]``: paper 003's drift — the eye IMU's gyroscope at rest,
+  integrated alone (:func:`eye_plant_sim.imu.gyro_drift`); keys ``drift_deg_per_min`` (RMS over the
+  units, raw), ``calibrated_drift_deg_per_min`` (after a stationary bias calibration) and the data
+  sheet's figures beside them.
 - ``nori-sweep``: the geometry × amplitude sweep of the two-tendon eye's model (22).
 - ``bench``: ``real_time_factor`` of one eye at 1 kHz (wrapped cables) and ``batch_eye_steps_per_s``.
 """
@@ -144,6 +148,16 @@ def cmd_head_step(args) -> dict:
             "eye_step_head_motion": motion.as_dict()}
 
 
+def cmd_imu_drift(args) -> dict:
+    from eye_description.head import load_head
+
+    from .imu import gyro_drift
+
+    spec = load_head().imu
+    drift = gyro_drift(spec, args.duration_s, args.units, args.calibration_s, args.seed)
+    return {"imu": spec.part, "rate_hz": spec.rate_hz, **drift.as_dict()}
+
+
 def cmd_nori_sweep(args) -> dict:
     result = sweep(length_constraint=args.length_constraint, cycles=args.cycles)
     return {"length_constraint": args.length_constraint, "cycles": args.cycles,
@@ -232,6 +246,11 @@ def build_parser() -> argparse.ArgumentParser:
     head_step.add_argument("--angle-deg", type=float, default=20.0, help="the head's (and the eye's) step, deg left")
     head_step.add_argument("--duration-s", type=float, default=4.0)
     head_step.add_argument("--ideal-motors", action="store_true", help="the eye's spindles step at once (no XM430s)")
+    imu_drift = add("imu-drift", cmd_imu_drift, "paper 003's IMU drift: the eye gyro at rest, integrated alone")
+    imu_drift.add_argument("--duration-s", type=float, default=60.0)
+    imu_drift.add_argument("--units", type=int, default=20, help="simulated IMUs (seeds seed .. seed + units - 1)")
+    imu_drift.add_argument("--calibration-s", type=float, default=10.0, help="stationary bias calibration first")
+    imu_drift.add_argument("--seed", type=int, default=0)
     nori_sweep = add("nori-sweep", cmd_nori_sweep, "geometry x amplitude sweep of model (22)")
     nori_sweep.add_argument("--length-constraint", choices=LENGTH_CONSTRAINTS, default="pulled")
     nori_sweep.add_argument("--cycles", type=int, default=8)

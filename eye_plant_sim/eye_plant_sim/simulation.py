@@ -32,9 +32,12 @@ from scipy.spatial.transform import Rotation
 
 from eye_description.description import EyeDescription
 from eye_description.frames import MUSCLES, gaze_angles_from_matrix
+from eye_description.head import ImuSpec
 
 from . import so3
 from .dynamics import EyeModel, SingleEyeStepper, quaternion_state_derivative
+from .head import HeadModel
+from .moving_head import MovingHead
 from .nori import TwoTendonEye
 from .statics import solve_equilibrium
 
@@ -91,6 +94,8 @@ class PlantSimulation:
         self._report_end = self._report_count = 0
         self.omega = np.zeros(3)
         self._quaternion: np.ndarray | None = None
+        #: The eye on a free head and/or with IMUs (:meth:`enable_moving_head`); None: today's plant.
+        self.moving_head: MovingHead | None = None
         if model == "six-cable":
             self.joint_names = MUSCLES
             self.eye = EyeModel.from_description(description, path=cable_path)
@@ -211,6 +216,8 @@ class PlantSimulation:
             # 200 steps to 1e-12 rad, and an interval here is at most 0.25 s (5 ms at 200 Hz).
             self.rotation = self.eye.run_phase(self.rotation, *self._tendon_velocity, steps * self.physics_dt_s,
                                                steps=1)
+        elif self.moving_head is not None:
+            self._advance_moving_head(start, steps)
         elif self.integrator == "rkmk4":
             midpoints = start + (np.arange(steps) + 0.5) * self.physics_dt_s
             self.rotation, self.omega = self._stepper.advance(self.rotation, self.omega, self.motor_at(midpoints),
@@ -221,6 +228,20 @@ class PlantSimulation:
         self._quaternion = None
         if self.tensions_n is not None:
             self.tensions_n = self.eye.tensions(self.rotation, self.motor_at(self.time_s))
+
+    # -- the eye on a moving head (eye_plant_sim.moving_head) ------------------------------------------
+    def enable_moving_head(self, head: HeadModel | None, imu: ImuSpec | None, imu_seed: int = 0) -> MovingHead:
+        """From now on run the six-cable eye on a free head (``head``; None keeps it fixed) and with the
+        eye's and the head's IMUs (``imu``; None: none), through :class:`~.moving_head.MovingHead`."""
+        if self.tensions_n is None or self.integrator != "rkmk4":
+            raise ValueError("a moving head or IMUs need the six-cable eye and the rkmk4 integrator")
+        self.moving_head = MovingHead(self.eye, self.rotation, head, imu, imu_seed, self.time_s)
+        return self.moving_head
+
+    def _advance_moving_head(self, start: float, steps: int) -> None:
+        midpoints = start + (np.arange(steps) + 0.5) * self.physics_dt_s
+        self.moving_head.advance(start, self.physics_dt_s, self.motor_at(midpoints))
+        self.rotation, self.omega = self.moving_head.state.eye_in_head, self.moving_head.state.relative_omega
 
     def _advance_reference(self, start_s: float, duration_s: float) -> None:
         quaternion = Rotation.from_matrix(self.rotation).as_quat()

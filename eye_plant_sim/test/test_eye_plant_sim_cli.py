@@ -81,3 +81,14 @@ def test_equilibrium_and_half_angle_with_pulleys(capsys):
     for muscle, turns in fixed["fraction_of_eye_rotation"].items():
         assert turns == pytest.approx(fixed["fraction_of_eye_rotation_wrap_only"][muscle], abs=1e-9)
     assert main(["equilibrium", "--gaze", "0", "0", "--pulleys", "fixed", "--pulley-muscles", "SO", "--json"]) == 2
+
+
+def test_head_step_and_imu_drift(capsys):
+    """The keys of issue 13's two plant CLIs (their physics is tested in test_eye_plant_sim_head/imu)."""
+    head = run_json(capsys, "head-step", "--ideal-motors", "--duration-s", "1.5", "--angle-deg", "10")
+    assert {"overshoot_pct", "settling_time_ms", "eye_settling_time_ms", "eye_lag_ms"} <= head.keys()
+    assert head["overshoot_pct"] > 10 and head["settling_time_ms"] > head["eye_settling_time_ms"] > 0
+    assert head["eye_step_head_motion"]["thesis_deg"] == 0.0007
+    drift = run_json(capsys, "imu-drift", "--duration-s", "2", "--units", "2", "--calibration-s", "1")
+    assert drift["drift_deg_per_min"] > drift["calibrated_drift_deg_per_min"] > 0
+    assert drift["imu"] == "BMI088"
