@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from eye_description.frames import HEAD_FRAME
 from eye_description.head import ImuSpec
 
 from . import so3
@@ -39,7 +40,7 @@ class HeadInputCounters:
 
     accepted: int = 0
     clamped: int = 0
-    dropped: dict = field(default_factory=lambda: {"non_finite": 0, "time_backwards": 0})
+    dropped: dict = field(default_factory=lambda: {"non_finite": 0, "wrong_frame": 0, "time_backwards": 0})
 
     @property
     def dropped_total(self) -> int:
@@ -83,15 +84,17 @@ class MovingHead:
         return self.model.head is not None
 
     # -- input ----------------------------------------------------------------------------------------
-    def apply_head_torque(self, torque, stamp_s: float) -> str | None:
-        """Take an applied head torque (head frame, N·m) from ``stamp_s`` on, or say why it is dropped.
-
-        A torque above the head's limit is clamped (and counted) and taken; it returns None then too.
+    def apply_head_torque(self, torque, stamp_s: float, frame_id: str = HEAD_FRAME) -> str | None:
+        """Take an applied head torque (N·m, in ``frame_id``, which must be the head's) from ``stamp_s`` on,
+        or say why it is dropped. A torque above the head's limit is clamped (and counted) and taken; it
+        returns None then too.
         """
         values = list(torque)
         reason = None
         if len(values) != 3 or not all(math.isfinite(v) for v in values):
             reason = ("non_finite", f"the torque must be three finite numbers, got {values}")
+        elif frame_id != HEAD_FRAME:
+            reason = ("wrong_frame", f"the torque must be in frame {HEAD_FRAME!r}, got {frame_id!r}")
         elif not math.isfinite(stamp_s) or stamp_s < self._last_torque_stamp_s:
             reason = ("time_backwards", f"stamp {stamp_s:.6f} s is before the previous torque's "
                                         f"{self._last_torque_stamp_s:.6f} s")

@@ -50,6 +50,12 @@ reference), ``physics_rate_hz``, ``publish_rate_hz``,
 publishing, the lockstep settings and the camera are fixed at start; ``input_delay_s`` and
 ``real_time_factor`` may be changed at run time.
 
+With ``head:=free`` the eye rides a head on its neck (paper 001 eqs 2–7, :mod:`eye_plant_sim.head`),
+driven by ``head/torque`` (geometry_msgs/WrenchStamped) and published on ``head/orientation``; with
+``imus:=true`` the eye's and the head's IMUs publish ``eye/imu`` and ``head/imu`` (sensor_msgs/Imu):
+:mod:`eye_plant_sim.head_publisher`. Parameters ``head``, ``imus``, ``imu_seed``, ``head_torque_gate``,
+``head_max_torque_n_m``. By default (fixed head, no IMUs) none of it runs.
+
 With the camera on, ``eye_camera/image_raw`` (sensor_msgs/Image) and ``eye_camera/camera_info``
 (sensor_msgs/CameraInfo) carry the frame rendered from the orientation of the tick they are
 stamped with (:mod:`eye_plant_sim.camera_publisher`); sensor-data QoS, reliable in lockstep.
@@ -77,6 +83,7 @@ from trajectory_msgs.msg import JointTrajectory
 from eye_description.description import PULLEY_MODELS, load_description, with_pulleys
 from eye_description.diagnostics import RateLog, declare_rate_thresholds, status
 from eye_description.frames import HEAD_FRAME, MUSCLES
+from eye_description.head import load_head
 from eye_description.node_main import spin_node
 from eye_description.parameters import declare, declare_string_array
 from eye_description.rate_monitor import ERROR, OK, WARN, RateMonitor, RateReport
@@ -85,6 +92,9 @@ from . import lockstep as ls
 from .cables import PATH_MODELS
 from .camera_publisher import EyeCameraPublisher
 from .eye_camera import ENCODINGS, EyeCamera
+from .head import HeadModel
+from .head_publisher import HEAD_TORQUE_TOPIC, MovingHeadPublisher
+from .moving_head import HEAD_MODES
 from .simulation import ANGLE_NAMES, INTEGRATORS, PLANT_MODELS, PlantSimulation
 
 StateListener = Callable[[Time, PlantSimulation], None]
@@ -139,6 +149,7 @@ class PlantSimNode(Node):
                      read_only=True)
         seed = p("camera_seed", 0, "Seed of the camera's read noise (a run is repeatable); fixed at start.",
                  (0, 2**31 - 1), read_only=True)
+        head_options = self._declare_head_parameters()
         warn_fraction, error_fraction = declare_rate_thresholds(self)
         for name, value, choices in (("model", model, PLANT_MODELS), ("cable_path", cable_path, PATH_MODELS),
                                      ("pulleys", pulleys, PULLEY_MODELS),
@@ -157,7 +168,8 @@ class PlantSimNode(Node):
                 raise ValueError(f"lockstep needs a whole number of physics steps per tick and a tick of whole ns: "
                                  f"physics_rate_hz {physics_rate_hz:g} / publish_rate_hz {publish_rate_hz:g}")
             self._steps_per_tick = int(round(steps_per_tick))
-            self.lockstep = ls.Lockstep(int(round(1e9 * self._tick_s)), ls.names(gates), ls.names(consumers),
+            head_gate = (HEAD_TORQUE_TOPIC,) if head_options["free"] and head_options["gate"] else ()
+            self.lockstep = ls.Lockstep(int(round(1e9 * self._tick_s)), ls.names(gates) + head_gate, ls.names(consumers),
                                         self.get_parameter("real_time_factor").value)
         start_s = 0.0 if self._lockstep_on else self.get_clock().now().nanoseconds * 1e-9
         self.simulation = PlantSimulation(description, model=model, cable_path=cable_path, integrator=integrator,
@@ -192,10 +204,11 @@ class PlantSimNode(Node):
                 description.camera, description.panel, noise_sigma=noise, blur_px=blur, encoding=encoding,
                 seed=seed, supersample=supersample), camera_rate_hz, lockstep=self._lockstep_on)
             self.add_state_listener(self.camera)
+        self.head_io = self._attach_moving_head(head_options)
         if self.lockstep is not None:
             self._clock_pub = self.create_publisher(ClockMessage, "/clock", 10)
             self._step_pub = self.create_publisher(JointState, "eye/motor_step", 10)
-            for gate in self.lockstep.gates:
+            for gate in ls.names(gates):
                 self.create_subscription(ClockMessage, gate, lambda m, g=gate: self._on_release(g, m), 10)
             for consumer in self.lockstep.frame_consumers:
                 self.create_subscription(ClockMessage, consumer, lambda m, c=consumer: self._on_frame_done(c, m), 10)
@@ -216,6 +229,43 @@ class PlantSimNode(Node):
                f"frame consumers {list(self.lockstep.frame_consumers)}" if self.lockstep is not None
                else f"real time, publishing at {publish_rate_hz:g} Hz")
             + (f", eye camera at {camera_rate_hz:g} Hz" if self.camera else ""))
+
+    # -- the eye on a moving head, and its IMUs (eye_plant_sim.head_publisher) -------------------------------
+    def _declare_head_parameters(self) -> dict:
+        p = lambda *args, **kw: declare(self, *args, **kw)
+        head = p("head", "fixed", f"The head: one of {list(HEAD_MODES)} (free: on its neck, driven by head/torque; "
+                 "paper 001 eqs 2-7); fixed at start.", read_only=True)
+        if head not in HEAD_MODES:
+            raise ValueError(f"parameter head must be one of {list(HEAD_MODES)}, got {head!r}")
+        imus = p("imus", False, "Simulate the eye's and the head's IMUs (eye/imu, head/imu; the description's "
+                 "head.yaml); fixed at start.", read_only=True)
+        limit = load_head().head.max_torque_n_m
+        return {"free": head == "free", "imus": imus,
+                "seed": p("imu_seed", 0, "Seed of the IMUs' errors and noise (a run is repeatable); fixed at start.",
+                          (0, 2**31 - 2), read_only=True),
+                "gate": p("head_torque_gate", False, "Lockstep: head/torque is a gate (its source sends one torque "
+                          "per tick, and each tick waits for its own); fixed at start.", read_only=True),
+                "max_torque": p("head_max_torque_n_m", limit, "Applied head torques above this magnitude are "
+                                "clamped to it and counted, N*m; fixed at start.", (0.0, 1000.0), read_only=True)}
+
+    def _attach_moving_head(self, options: dict) -> MovingHeadPublisher | None:
+        """The moving head and IMUs when asked for (the six-cable eye); None leaves today's plant untouched."""
+        if not (options["free"] or options["imus"]):
+            return None
+        described = load_head()
+        head = HeadModel.from_spec(described.head, max_torque_n_m=options["max_torque"]) if options["free"] else None
+        moving = self.simulation.enable_moving_head(head, described.imu if options["imus"] else None, options["seed"])
+        release = None
+        if self.lockstep is not None and HEAD_TORQUE_TOPIC in self.lockstep.gates:
+            release = self._on_head_torque
+        publisher = MovingHeadPublisher(self, moving, lambda: self._now().nanoseconds, release)
+        self.add_state_listener(publisher)
+        return publisher
+
+    def _on_head_torque(self, stamp_ns: int) -> None:
+        """Lockstep: a torque stamped ``stamp_ns`` releases the tick that starts then."""
+        self.lockstep.release(HEAD_TORQUE_TOPIC, stamp_ns + self.lockstep.step_ns)
+        self._lockstep_step()
 
     # -- parameters and time -----------------------------------------------------------------------------
     def _on_set_parameters(self, parameters) -> SetParametersResult:
@@ -375,6 +425,12 @@ class PlantSimNode(Node):
         if counters.dropped_total:
             level = WARN
             problems.append(f"{counters.dropped_total} motor-state samples dropped")
+        if self.head_io is not None:
+            values.update(self.head_io.diagnostic_values())
+            head_counters = self.head_io.moving.counters
+            if head_counters.dropped_total or head_counters.clamped:
+                level = max(level, WARN)
+                problems.append(f"head torques: {head_counters.dropped_total} dropped, {head_counters.clamped} clamped")
         if self.lockstep is None:
             publishing = self._publish_rate.report(wall)
             reports = [publishing, self._physics_report(wall, publishing)] + (

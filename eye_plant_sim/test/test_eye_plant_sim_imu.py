@@ -149,9 +149,10 @@ def test_head_torque_input_checks(description, spec, head_model):
     assert moving.apply_head_torque([0.0, 0.0, 1.0], 0.01) is None
     assert moving.apply_head_torque([math.nan, 0.0, 0.0], 0.02).startswith("non_finite")
     assert moving.apply_head_torque([0.0, 0.0, 1.0], 0.005).startswith("time_backwards")
+    assert moving.apply_head_torque([0.0, 0.0, 1.0], 0.05, "world").startswith("wrong_frame")
     assert moving.apply_head_torque([0.0, 3 * head_model.max_torque_n_m, 0.0], 0.03) is None
     assert moving.counters.clamped == 1 and moving.counters.accepted == 2
-    assert moving.counters.dropped == {"non_finite": 1, "time_backwards": 1}
+    assert moving.counters.dropped == {"non_finite": 1, "wrong_frame": 1, "time_backwards": 1}
     np.testing.assert_allclose(moving.torque_at(0.04), [0.0, head_model.max_torque_n_m, 0.0])
     np.testing.assert_allclose(moving.torque_at(0.02), [0.0, 0.0, 1.0])
     assert moving.torque_at(0.0) is None

@@ -193,3 +193,50 @@ def test_simulation_core_checks_input_without_ros():
     assert simulation.counters.accepted == 2 and simulation.counters.dropped_total == 2
     assert simulation.advance(simulation.time_s + 0.010) == 10                 # 1 kHz physics
     assert simulation.advance(simulation.time_s + 5.0) == 250 and simulation.skipped_s > 4.7
+
+
+def test_lockstep_moving_head_takes_one_torque_per_tick_and_publishes_head_and_imus(ros_run, ros_probe, probe):
+    """head:=free with the torque gate: each tick waits for its own head/torque, the head turns under it,
+    head/orientation and both IMUs (400 Hz, covariances from the noise model) come out; a NaN torque is
+    dropped and an over-limit one clamped, both counted."""
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import Imu
+
+    rest = solve_equilibrium(EyeModel.from_description(load_description(with_camera=False)), np.eye(3))
+    Motors(ros_probe, MUSCLES, rest.motor_positions_rad)
+    heads = ros_probe.subscribe(QuaternionStamped, "head/orientation", 100)
+    eye_imu, head_imu = ros_probe.subscribe(Imu, "eye/imu", 200), ros_probe.subscribe(Imu, "head/imu", 200)
+    torques = ros_probe.publisher(WrenchStamped, "head/torque", 100)
+    node = ros_run("eye_plant_sim", "plant_sim", "--ros-args", "-p", "lockstep:=true", "-p", "camera_rate_hz:=0.0",
+                   "-p", "real_time_factor:=100.0", "-p", "head:=free", "-p", "imus:=true",
+                   "-p", "head_torque_gate:=true")
+    probe.wait(lambda: probe.diagnostic("head") == "free", what="the plant's diagnostics")
+    time.sleep(0.5)
+    assert not probe.orientations                                  # no torque yet: no tick
+
+    def torque(stamp_ms, z):
+        message = WrenchStamped()
+        message.header.frame_id = "head"
+        message.header.stamp = Time(sec=0, nanosec=stamp_ms * 1_000_000)
+        message.wrench.torque.z = float(z)
+        torques.publish(message)
+
+    torque(0, math.nan)                                             # dropped: releases nothing
+    for k in range(20):
+        torque(5 * k, 100.0 if k == 10 else 5.0)                    # one per tick; tick 10's is clamped
+    probe.wait(lambda: heads and _ns(heads[-1].header.stamp) == 100_000_000, what="the head state at 100 ms")
+    time.sleep(0.5)
+    assert [_ns(m.header.stamp) for m in probe.orientations] == [5_000_000 * k for k in range(1, 21)]
+    assert heads[-1].header.frame_id == "world"
+    yaw = 2.0 * math.atan2(heads[-1].quaternion.z, heads[-1].quaternion.w)
+    assert yaw > 0.002                                              # turned left under the torque
+    probe.wait(lambda: len(eye_imu) == 40 and len(head_imu) == 40, what="100 ms of IMU samples")
+    assert [_ns(m.header.stamp) for m in eye_imu] == [2_500_000 * k for k in range(1, 41)]
+    assert eye_imu[0].header.frame_id == "eye_imu" and head_imu[0].header.frame_id == "head_imu"
+    assert eye_imu[0].orientation_covariance[0] == -1.0 and eye_imu[0].angular_velocity_covariance[0] > 0.0
+    assert abs(eye_imu[0].linear_acceleration.z - 9.81) < 0.5      # gravity, as the rotating frame sees it
+    assert head_imu[-1].angular_velocity.z > 0.1
+    probe.wait(lambda: probe.diagnostic("head_torques_dropped_non_finite") == "1"
+               and probe.diagnostic("head_torques_clamped") == "1", what="the head-torque counts")
+    assert "dropped head/torque sample" in node.output()
+    assert node.stop() == 0, node.output()
