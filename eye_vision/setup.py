@@ -22,6 +22,7 @@ setup(
         "console_scripts": [
             "torsion_estimator = eye_vision.torsion_estimator_node:main",
             "eye-torsion = eye_vision.cli:main",
+            "orientation_fusion = eye_vision.orientation_fusion_node:main",
         ],
     },
 )

@@ -2,6 +2,8 @@
 
     eye-torsion IMAGE... [--reference REF | --reference-angle-deg A] [--panel [YAML]] [--max-tilt-deg T] [--json]
     eye-torsion bench [--frames N] [--json]
+    eye-torsion fusion [--duration-s S] [--latency-ms L] [--jitter-ms J] [--imu-noise-factor F]
+                       [--head-torque-nm T] [--seed N] [--json]
 
 Per image: ``line_angle_deg`` (alpha, counter-clockwise from the image's vertical as displayed, see
 eye_vision.line), ``hough_angle_deg`` (the plain Hough peak at its bin size), with a reference
@@ -18,6 +20,11 @@ rendered truth: ``rms_error_deg``/``max_error_deg`` of the line over torsions un
 ``hough_rms_error_deg`` of the plain Hough peak, ``lsd_*`` of OpenCV's line segment detector (the
 alternative refinement, for comparison), the markers' worst per-axis error over +-30 deg
 with and without the fixed-centre refinement, and ``fps_render`` of the synthetic camera itself.
+``fusion`` is the fused-orientation benchmark (eye_vision.fusion_experiment): saccades and fixations
+of the simulated eye with its XM430s, its simulated BMI088 and its rendered camera measured by the
+markers, delayed; gyro-only, vision-only and fused errors against the plant's truth (``rms_*_deg``,
+``max_*_deg`` in fixation and in saccades), vision's latency and the fused output's (``*_ms``).
+
 A ``--json`` run prints exactly one JSON object.
 """
 
@@ -188,14 +195,53 @@ def _bench_main(argv: list[str]) -> int:
     return 0
 
 
+def _fusion_main(argv: list[str]) -> int:
+    from .fusion_experiment import fusion_experiment
+
+    parser = argparse.ArgumentParser(prog="eye-torsion fusion",
+                                     description="gyro-only, vision-only and fused orientation against the plant")
+    parser.add_argument("--duration-s", type=float, default=6.0, help="simulated time (default 6 s; 1 s at rest)")
+    parser.add_argument("--latency-ms", type=float, default=40.0, help="vision's delay after exposure (default 40)")
+    parser.add_argument("--jitter-ms", type=float, default=10.0, help="plus a uniform jitter up to this (default 10)")
+    parser.add_argument("--imu-noise-factor", type=float, default=1.0,
+                        help="the simulated gyro's noise and bias instability, times the data sheet's (default 1)")
+    parser.add_argument("--head-torque-nm", type=float, default=0.0,
+                        help="a free head driven by a 1 Hz yaw torque of this amplitude (default 0: fixed head)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args(argv)
+    if args.duration_s <= 1.5:
+        parser.error("--duration-s must exceed 1.5 s (1 s at rest, then saccades)")
+    if args.latency_ms < 0.0 or args.jitter_ms < 0.0 or args.imu_noise_factor <= 0.0:
+        parser.error("--latency-ms and --jitter-ms must be >= 0, --imu-noise-factor > 0")
+    bar = None
+    if sys.stderr.isatty():
+        from tqdm import tqdm
+        bar = tqdm(total=int(args.duration_s * 30.0) + 1, desc="frames", file=sys.stderr)
+    result = fusion_experiment(args.duration_s, seed=args.seed, vision_latency_s=1e-3 * args.latency_ms,
+                               vision_jitter_s=1e-3 * args.jitter_ms, imu_noise_factor=args.imu_noise_factor,
+                               head_torque_n_m=args.head_torque_nm,
+                               progress=None if bar is None else (lambda: bar.update(1)))
+    if bar is not None:
+        bar.close()
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for key, value in result.items():
+            print(f"{key}: {value}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "bench":
         return _bench_main(argv[1:])
+    if argv and argv[0] == "fusion":
+        return _fusion_main(argv[1:])
     parser = argparse.ArgumentParser(
         prog="eye-torsion", description="line angle and cyclotorsion (paper 000: beta = alpha - alpha0) in images",
-        epilog="'eye-torsion bench' runs the benchmark (see 'eye-torsion bench --help'); "
-               "name an image file 'bench' as ./bench")
+        epilog="'eye-torsion bench' runs the benchmark (see 'eye-torsion bench --help'), 'eye-torsion fusion' "
+               "the fused-orientation benchmark; name an image file 'bench' or 'fusion' as ./bench, ./fusion")
     parser.add_argument("images", nargs="+", metavar="IMAGE", help="image files (any format OpenCV reads)")
     reference = parser.add_mutually_exclusive_group()
     reference.add_argument("--reference", metavar="REF", help="image at zero torsion; alpha0 is its line angle")

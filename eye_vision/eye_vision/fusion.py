@@ -172,6 +172,19 @@ class OrientationFilter:
         self._history: list[_Entry] = []
         self._pending: list[_Entry] = []
         self._last_sample: tuple | None = None
+        self._no_head = np.zeros(3)
+        # The prediction's fixed structure (its Jacobian's sparsity, the process noise's pattern).
+        self._transition = np.eye(self.dimension)
+        self._bias_rows, self._bias_columns = np.arange(3), np.arange(3, 6)
+        self._scale_rows = np.repeat(np.arange(3), 3)
+        self._scale_columns = np.arange(6, 15)
+        self._scale_pick = np.tile(np.arange(3), 3)
+        self._diagonal = np.diag_indices(self.dimension)
+        self._angle_mask = np.zeros(self.dimension)
+        self._angle_mask[0:3] = 1.0
+        self._bias_mask = np.zeros(self.dimension)
+        self._bias_mask[3:6] = 1.0
+        self._bias_mask[15:] = 1.0
 
     # -- inputs -------------------------------------------------------------------------------------------
     def add_imu(self, stamp_s: float, eye_gyro, head_gyro=None) -> FusedOrientation | None:
@@ -180,8 +193,8 @@ class OrientationFilter:
         first vision orientation). Raises ValueError for a non-finite sample or a stamp not after the last
         (counted)."""
         eye = np.asarray(eye_gyro, dtype=float).reshape(3)
-        head = np.zeros(3) if head_gyro is None else np.asarray(head_gyro, dtype=float).reshape(3)
-        if not (math.isfinite(stamp_s) and np.all(np.isfinite(eye)) and np.all(np.isfinite(head))):
+        head = self._no_head if head_gyro is None else np.asarray(head_gyro, dtype=float).reshape(3)
+        if not math.isfinite(stamp_s + float(eye.sum()) + float(head.sum())):
             self.counters.imu_rejected["non_finite"] += 1
             raise ValueError(f"IMU sample with a non-finite value (stamp {stamp_s}, gyro {eye.tolist()})")
         if self._history and stamp_s <= self._history[-1].stamp_s:
@@ -255,26 +268,24 @@ class OrientationFilter:
         corrected = eye_gyro - state.eye_bias
         eye_rate = corrected - state.gyro_errors @ corrected
         relative = eye_rate
-        transpose = state.rotation.T
-        transition = np.eye(self.dimension)
-        transition[0:3, 0:3] = _exp_floats(*(-dt * eye_rate))
-        transition[0:3, 3:6] = -dt * np.eye(3)
-        for row in range(3):
-            transition[row, 6 + 3 * row:9 + 3 * row] = -dt * corrected
+        ex, ey, ez = eye_rate.tolist()
+        transition = self._transition           # identity outside the rows of δθ, rewritten here
+        transition[0:3, 0:3] = _exp_floats(-dt * ex, -dt * ey, -dt * ez)
+        transition[self._bias_rows, self._bias_columns] = -dt
+        transition[self._scale_rows, self._scale_columns] = (-dt * corrected)[self._scale_pick]
         angle_noise = n.gyro_noise_density_rad_s_rt_hz ** 2
         if self.head_gyro:
+            transpose = state.rotation.T
             head_rate = head_gyro - state.head_bias
             relative = eye_rate - transpose @ head_rate
             transition[0:3, 15:18] = dt * transpose
             angle_noise += (n.gyro_noise_density_rad_s_rt_hz ** 2
                             + n.gyro_scale_error ** 2 * float(head_rate @ head_rate) * n.scale_error_correlation_s)
         covariance = transition @ state.covariance @ transition.T
-        diagonal = np.diag_indices(self.dimension)
-        covariance[diagonal[0][0:3], diagonal[1][0:3]] += angle_noise * dt
-        bias_noise = n.gyro_bias_drift_rad_s_rt_s ** 2 * dt
-        covariance[diagonal[0][3:6], diagonal[1][3:6]] += bias_noise
-        covariance[diagonal[0][15:], diagonal[1][15:]] += bias_noise
-        return _State(state.rotation @ _exp_floats(*(dt * relative)), state.eye_bias, state.gyro_errors,
+        covariance[self._diagonal] += (angle_noise * dt) * self._angle_mask + (
+            n.gyro_bias_drift_rad_s_rt_s ** 2 * dt) * self._bias_mask
+        rx, ry, rz = relative.tolist()
+        return _State(state.rotation @ _exp_floats(dt * rx, dt * ry, dt * rz), state.eye_bias, state.gyro_errors,
                       state.head_bias, covariance, state.outliers_in_a_row)
 
     def _corrected(self, state: _State, measured: np.ndarray) -> tuple[_State, bool]:

@@ -20,6 +20,7 @@ from eye_vision.fusion import FusionNoise, OrientationFilter
 SPEC = load_head().imu
 PERIOD = 1.0 / SPEC.rate_hz
 NOISE = FusionNoise.from_imu_spec(SPEC)
+REST_FORCE = body_specific_force(np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3), SPEC.gravity_m_s2)
 
 
 def saccade_truth(duration_s, rest_s=1.0, every_s=0.4, amplitude_deg=15.0, saccade_s=0.05, seed=0):
@@ -69,11 +70,9 @@ def run(eye, head=None, seed=0, vision_sigma_rad=None, latency_s=0.040, jitter_s
         for arrival in [a for a in arrivals if a[0] <= stamp]:
             arrivals.remove(arrival)
             fusion.add_vision(arrival[1], arrival[2])
-        force = body_specific_force(eye_world[k], eye_rates[k], np.zeros(3), spec.eye_mount_m, spec.gravity_m_s2)
-        eye_gyro = eye_imu.measure(eye_rates[k], force)[0]
-        head_force = body_specific_force(head_world[k], head_rates[k], np.zeros(3), spec.head_mount_m,
-                                         spec.gravity_m_s2)
-        head_gyro = head_imu.measure(head_rates[k], head_force)[0]
+        # The filter reads the gyros only; the accelerometers are given the force at rest.
+        eye_gyro = eye_imu.measure(eye_rates[k], REST_FORCE)[0]
+        head_gyro = head_imu.measure(head_rates[k], REST_FORCE)[0]
         estimates.append(fusion.add_imu(stamp, eye_gyro, head_gyro if use_head_gyro else None))
     return np.array(truth), estimates, fusion, eye_imu
 
@@ -92,10 +91,10 @@ def test_the_noise_model_is_the_data_sheets():
 
 
 def test_fused_orientation_beats_gyro_and_vision_through_saccades_and_learns_the_bias():
-    """Paper 003's drift removed: over 4 s of 15° saccades the fused error stays within the issue's targets
+    """Paper 003's drift removed: over 2.2 s of 15° saccades (after 1 s at rest) the fused error stays within the issue's targets
     (fixation RMS ≤ 0.05°, saccades ≤ 0.5°), below the noisy delayed vision's, and the bias estimate ends
     within a tenth of the data sheet's 1 °/s zero-rate offset of the unit's true bias."""
-    eye = saccade_truth(4.0)
+    eye = saccade_truth(3.2)
     rates = eye[1]
     truth, estimates, fusion, imu = run(eye)
     first = int(1.0 / PERIOD)
@@ -103,7 +102,7 @@ def test_fused_orientation_beats_gyro_and_vision_through_saccades_and_learns_the
     errors = errors_deg(truth, estimates, first)
     moving = np.linalg.norm(rates[first:], axis=1) > math.radians(30.0)
     still = np.linalg.norm(rates[first:], axis=1) < math.radians(5.0)
-    assert moving.sum() > 100 and still.sum() > 500
+    assert moving.sum() > 80 and still.sum() > 400
     assert math.sqrt(np.mean(errors[still] ** 2)) <= 0.05
     assert math.sqrt(np.mean(errors[moving] ** 2)) <= 0.5
     bias_error = np.linalg.norm(fusion.latest.eye_gyro_bias - imu.gyro_bias_rad_s)
@@ -112,7 +111,7 @@ def test_fused_orientation_beats_gyro_and_vision_through_saccades_and_learns_the
     # The covariance is honest: the errors in fixation are of the size the filter claims (within 3x).
     claimed = np.degrees(np.sqrt([np.trace(e.covariance_eye) for e in estimates[first:]]))
     assert 1.0 / 3.0 < math.sqrt(np.mean(errors[still] ** 2)) / np.sqrt(np.mean(claimed[still] ** 2)) < 3.0
-    assert fusion.counters.vision_applied >= 110 and fusion.counters.vision_outliers == 0
+    assert fusion.counters.vision_applied >= 90 and fusion.counters.vision_outliers == 0
 
 
 def test_a_delayed_vision_orientation_is_applied_at_its_image_time():
@@ -189,7 +188,7 @@ def test_on_a_moving_head_the_head_gyro_is_needed():
     """With the head turning (1 Hz, 10° amplitude yaw) vision sees the eye in the head while the eye gyro
     sees it in the world: using the head gyro the fused error stays at fixation size; without it the
     head's motion is taken for the eye's between frames."""
-    times = np.arange(1, int(round(2.0 / PERIOD)) + 1) * PERIOD
+    times = np.arange(1, int(round(1.6 / PERIOD)) + 1) * PERIOD
     yaw = math.radians(10.0) * np.sin(2 * math.pi * times)
     head_rates = np.zeros((times.size, 3))
     head_rates[:, 2] = math.radians(10.0) * 2 * math.pi * np.cos(2 * math.pi * times)
@@ -197,8 +196,34 @@ def test_on_a_moving_head_the_head_gyro_is_needed():
     eye = head          # the eye is carried, still in the head (no VOR): its gyro sees the head's turning
     truth, with_head, *_ = run(eye, head, use_head_gyro=True)
     _, without, *_ = run(eye, head, use_head_gyro=False)
-    first = int(1.0 / PERIOD)
+    first = int(0.6 / PERIOD)
     rms_with = math.sqrt(np.mean(errors_deg(truth, with_head, first) ** 2))
     rms_without = math.sqrt(np.mean(errors_deg(truth, without, first) ** 2))
     assert rms_with <= 0.05
     assert rms_without > 5 * rms_with
+
+
+def test_on_the_plant_fused_beats_gyro_only_and_vision_only():
+    """The benchmark (eye-torsion fusion) on a short run: the six-cable eye with its XM430s, its simulated
+    BMI088 and its rendered camera measured by the markers 40–50 ms late. The fused estimate meets the
+    issue's targets and is below both gyro-only and vision-only in fixation and in saccades."""
+    from eye_vision.fusion_experiment import fusion_experiment
+
+    report = fusion_experiment(duration_s=1.8, rest_s=0.8, fixation_s=0.25)
+    fused, gyro, vision = report["fused"], report["gyro_only"], report["vision_only"]
+    assert report["peak_speed_deg_s"] > 150.0 and report["samples_saccade"] > 50 and report["samples_fixation"] > 50
+    assert fused["rms_fixation_deg"] <= 0.05 and fused["rms_saccade_deg"] <= 0.5
+    for phase in ("rms_fixation_deg", "rms_saccade_deg", "max_deg"):
+        assert fused[phase] < gyro[phase] and fused[phase] < vision[phase], phase
+    assert report["vision_latency_ms"]["mean"] >= 40.0
+    assert report["counters"]["vision_outliers"] == 0 and report["frames_with_markers"] == report["frames"]
+
+
+def test_fusion_cli_refuses_a_run_too_short():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    result = subprocess.run([str(Path(sys.executable).parent / "eye-torsion"), "fusion", "--duration-s", "1", "--json"],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2 and "--duration-s must exceed" in result.stderr

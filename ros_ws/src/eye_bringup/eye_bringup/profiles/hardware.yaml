@@ -1,7 +1,9 @@
 # The hardware graph (issue 7): the same nodes with the driver on the real serial port and the
 # estimator on the real camera's image topic. The plant sim runs beside them as a digital twin,
 # fed the real motor states; its prediction is published under eye/twin/ and compared with the
-# measured (vision) orientation by eye-analyze. Adjust port and camera topic to the lab's setup.
+# measured (vision) orientation by eye-analyze. The planner takes the eye's orientation fused from the
+# eye IMU's gyro and vision (eye_vision orientation_fusion, issue 13): the IMU's driver publishes
+# sensor_msgs/Imu on eye/imu. Adjust port, camera and IMU topics to the lab's setup.
 profile: hardware
 description: real XM430 bus and camera, plant sim as digital twin
 use_sim_time: false
@@ -35,8 +37,11 @@ nodes:
     remappings:
       eye_camera/image_raw: /camera/image_raw
       eye_camera/camera_info: /camera/camera_info
+  - name: orientation_fusion
+    package: eye_vision
+    executable: orientation_fusion
   - name: saccade_planner
     package: eye_controller
     executable: saccade_planner
     remappings:
-      eye/orientation: eye/vision/orientation   # on the robot the eye state comes from vision
+      eye/orientation: eye/fused/orientation   # on the robot the eye state is the gyro fused with vision

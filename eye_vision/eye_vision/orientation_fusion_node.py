@@ -1,0 +1,216 @@
+"""Node ``orientation_fusion``: the eye orientation from the eye gyro and vision, at the IMU's rate.
+
+A thin ROS shell over :class:`eye_vision.fusion.OrientationFilter` (error-state Kalman filter on SO(3);
+its noise model is the IMU data sheet of ``eye_description``'s ``head.yaml``):
+
+- subscribes ``eye/imu`` (sensor_msgs/Imu, reliable): the eye gyro, each sample stamped at its time;
+- subscribes ``head/imu`` (sensor_msgs/Imu) with ``head_gyro`` (a free head): the head gyro, the newest
+  sample held for the eye's samples after it;
+- subscribes ``eye/vision/orientation`` (geometry_msgs/QuaternionStamped, frame ``head``): the vision
+  estimate, applied at its image's stamp (the filter's history re-runs from there);
+- publishes ``eye/fused/orientation`` (geometry_msgs/QuaternionStamped, frame ``head``, the IMU
+  sample's stamp) for each eye IMU sample once the first vision orientation has come: the same type
+  and frame as ``eye/orientation`` and ``eye/vision/orientation``, so any consumer of those (the
+  planner, the recorder, eye-analyze) takes it by a remap;
+- publishes ``eye/fused/pose`` (geometry_msgs/PoseWithCovarianceStamped, frame ``head``, the same
+  stamp): the covariance. The message choice: ROS has no stamped quaternion with covariance; a pose is
+  the eye frame in the head, its position the eye's centre at the head's origin (held there by the
+  mechanics, covariance 0), its orientation covariance (rows/columns 3–5) about the head frame's
+  x, y, z axes (REP-103's convention for PoseWithCovariance), rad²;
+- publishes ``/diagnostics``: samples, vision applied / outliers / resets / dropped by reason, IMU
+  samples rejected by reason, the estimated gyro bias (rad/s), the orientation's 1-sigma (rad), and the
+  latency: the processing time of a sample (wall clock, callback to publication) and the age of the
+  published estimate (node clock at publication minus the IMU stamp), mean and max over the period.
+
+Bad input: an ``Imu`` with a non-finite rate, a non-unit orientation (when it carries one:
+``orientation_covariance[0] != −1``) or a stamp not after the previous is rejected and counted; a vision
+quaternion that is not unit (within 1e-3) or non-finite, one stamped before the filter's ``history``
+or one repeating a stamp is dropped and counted; the node goes on.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseWithCovarianceStamped, QuaternionStamped
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
+from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import Imu
+
+from eye_description.frames import HEAD_FRAME
+from eye_description.head import load_head
+from eye_description.node_main import spin_node
+from eye_description.rate_monitor import OK, WARN
+from eye_plant_sim import so3
+
+from .fusion import DEFAULT_VISION_SIGMA_RAD, FusionNoise, OrientationFilter
+
+#: IMU samples (and so the fused outputs) come in bursts (a lockstep tick's at once, or after the node
+#: was descheduled): reliable, and a second of them kept.
+IMU_QOS = QoSProfile(depth=400, reliability=ReliabilityPolicy.RELIABLE)
+UNIT_TOLERANCE = 1e-3
+
+
+def _float_parameter(description: str, low: float, high: float, read_only: bool = False) -> ParameterDescriptor:
+    return ParameterDescriptor(description=description, read_only=read_only,
+                               floating_point_range=[FloatingPointRange(from_value=low, to_value=high)])
+
+
+def _stamp_s(header) -> float:
+    return Time.from_msg(header.stamp).nanoseconds * 1e-9
+
+
+def imu_problem(message: Imu) -> str | None:
+    """Why an Imu sample cannot be used (its rate, and its orientation when it carries one), or None."""
+    rate = message.angular_velocity
+    if not all(math.isfinite(v) for v in (rate.x, rate.y, rate.z)):
+        return "non_finite"
+    if message.orientation_covariance[0] != -1.0:
+        q = message.orientation
+        norm = math.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w)
+        if not (math.isfinite(norm) and abs(norm - 1.0) <= UNIT_TOLERANCE):
+            return "non_unit_orientation"
+    return None
+
+
+class OrientationFusionNode(Node):
+    """Publishes the fused eye orientation for each eye IMU sample (module doc)."""
+
+    def __init__(self):
+        super().__init__("orientation_fusion")
+        self.declare_parameter("head_description_file", "", ParameterDescriptor(
+            description="head and IMU YAML (empty: eye_description's packaged head.yaml)", read_only=True))
+        self.declare_parameter("head_gyro", False, ParameterDescriptor(
+            description="the head is free: use head/imu for the head's motion (fixed at start)", read_only=True))
+        self.declare_parameter("vision_sigma", DEFAULT_VISION_SIGMA_RAD, _float_parameter(
+            "rad: 1-sigma per axis of one vision orientation", 1e-6, 0.1, read_only=True))
+        self.declare_parameter("history", 0.5, _float_parameter(
+            "s of inputs kept to apply delayed vision at its image time", 0.05, 5.0, read_only=True))
+        self.declare_parameter("diagnostics_period", 1.0, _float_parameter(
+            "s between /diagnostics messages", 0.1, 60.0, read_only=True))
+        spec = load_head(self.get_parameter("head_description_file").value or None).imu
+        self._head_gyro = bool(self.get_parameter("head_gyro").value)
+        noise = FusionNoise.from_imu_spec(spec, vision_sigma_rad=self.get_parameter("vision_sigma").value)
+        self.filter = OrientationFilter(noise, head_gyro=self._head_gyro,
+                                        history_s=self.get_parameter("history").value)
+        self.rejected = {"imu_non_finite": 0, "imu_non_unit_orientation": 0, "imu_time_backwards": 0,
+                         "head_imu_non_finite": 0, "head_imu_non_unit_orientation": 0,
+                         "vision_non_unit": 0, "waiting_for_head_imu": 0}
+        self._head_rate: np.ndarray | None = None
+        self._processing_s: list[float] = []
+        self._age_s: list[float] = []
+        self.orientation_publisher = self.create_publisher(QuaternionStamped, "eye/fused/orientation", IMU_QOS)
+        self.pose_publisher = self.create_publisher(PoseWithCovarianceStamped, "eye/fused/pose", IMU_QOS)
+        self.diagnostics_publisher = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(Imu, "eye/imu", self._on_eye_imu, IMU_QOS)
+        if self._head_gyro:
+            self.create_subscription(Imu, "head/imu", self._on_head_imu, IMU_QOS)
+        self.create_subscription(QuaternionStamped, "eye/vision/orientation", self._on_vision, 10)
+        self.create_timer(self.get_parameter("diagnostics_period").value, self._publish_diagnostics)
+
+    def _on_head_imu(self, message: Imu) -> None:
+        problem = imu_problem(message)
+        if problem is not None:
+            self.rejected[f"head_imu_{problem}"] += 1
+            self.get_logger().warn(f"rejected head/imu sample: {problem}", throttle_duration_sec=1.0)
+            return
+        rate = message.angular_velocity
+        self._head_rate = np.array([rate.x, rate.y, rate.z])
+
+    def _on_eye_imu(self, message: Imu) -> None:
+        began = time.perf_counter()
+        problem = imu_problem(message)
+        if problem is not None:
+            self.rejected[f"imu_{problem}"] += 1
+            self.get_logger().warn(f"rejected eye/imu sample: {problem}", throttle_duration_sec=1.0)
+            return
+        if self._head_gyro and self._head_rate is None:
+            self.rejected["waiting_for_head_imu"] += 1
+            return
+        rate = message.angular_velocity
+        try:
+            estimate = self.filter.add_imu(_stamp_s(message.header), [rate.x, rate.y, rate.z], self._head_rate)
+        except ValueError as error:
+            if "not after" in str(error):
+                self.rejected["imu_time_backwards"] += 1
+            self.get_logger().warn(f"rejected eye/imu sample: {error}", throttle_duration_sec=1.0)
+            return
+        if estimate is None:
+            return
+        q = so3.quaternion_xyzw(estimate.rotation).tolist()
+        orientation = QuaternionStamped()
+        orientation.header.stamp, orientation.header.frame_id = message.header.stamp, HEAD_FRAME
+        o = orientation.quaternion
+        o.x, o.y, o.z, o.w = q
+        pose = PoseWithCovarianceStamped()
+        pose.header = orientation.header
+        p = pose.pose.pose.orientation
+        p.x, p.y, p.z, p.w = q
+        covariance = np.zeros((6, 6))
+        covariance[3:6, 3:6] = estimate.covariance_head
+        pose.pose.covariance = covariance.ravel().tolist()
+        self.orientation_publisher.publish(orientation)
+        self.pose_publisher.publish(pose)
+        self._processing_s.append(time.perf_counter() - began)
+        self._age_s.append(self.get_clock().now().nanoseconds * 1e-9 - estimate.stamp_s)
+
+    def _on_vision(self, message: QuaternionStamped) -> None:
+        q = message.quaternion
+        values = [q.x, q.y, q.z, q.w]
+        norm = math.sqrt(sum(v * v for v in values))
+        if not (math.isfinite(norm) and abs(norm - 1.0) <= UNIT_TOLERANCE):
+            self.rejected["vision_non_unit"] += 1
+            self.get_logger().warn(f"dropped eye/vision/orientation: quaternion of norm {norm:.6f}",
+                                   throttle_duration_sec=1.0)
+            return
+        problem = self.filter.add_vision(_stamp_s(message.header), Rotation.from_quat(values).as_matrix())
+        if problem is not None:
+            self.get_logger().warn(f"dropped eye/vision/orientation: {problem}", throttle_duration_sec=1.0)
+
+    def diagnostic_values(self) -> dict[str, str]:
+        counters = self.filter.counters
+        latest = self.filter.latest
+        values = {"samples": counters.imu_samples, "vision_applied": counters.vision_applied,
+                  "vision_outliers": counters.vision_outliers, "resets": counters.resets,
+                  **{f"vision_dropped.{k}": v for k, v in counters.vision_dropped.items()},
+                  **{f"rejected.{k}": v for k, v in self.rejected.items()},
+                  "head_gyro": self._head_gyro}
+        if latest is not None:
+            values["eye_gyro_bias_rad_s"] = np.round(latest.eye_gyro_bias, 6).tolist()
+            values["orientation_sigma_rad"] = math.sqrt(float(np.trace(latest.covariance_eye)) / 3.0)
+        for name, samples in (("processing", self._processing_s), ("age", self._age_s)):
+            if samples:
+                values[f"{name}_ms_mean"] = 1e3 * float(np.mean(samples))
+                values[f"{name}_ms_max"] = 1e3 * float(np.max(samples))
+        return {key: str(value) for key, value in values.items()}
+
+    def _publish_diagnostics(self) -> None:
+        counters = self.filter.counters
+        dropped = sum(counters.vision_dropped.values()) + sum(self.rejected.values())
+        started = self.filter.latest is not None
+        level = OK if started and not dropped else WARN
+        message = (f"{counters.imu_samples} samples, {counters.vision_applied} vision applied, "
+                   f"{counters.vision_outliers} outliers, {dropped} dropped"
+                   + ("" if started else "; waiting for the first vision orientation"))
+        status = DiagnosticStatus(name="eye_vision: orientation_fusion", hardware_id="eye_imu",
+                                  level=bytes([level]), message=message)
+        status.values = [KeyValue(key=k, value=v) for k, v in self.diagnostic_values().items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self.diagnostics_publisher.publish(array)
+        self._processing_s, self._age_s = [], []
+
+
+def main(args=None) -> int:
+    """Run the fusion until Ctrl-C (SIGINT), SIGTERM or an external shutdown (:func:`spin_node`)."""
+    return spin_node(OrientationFusionNode, name="orientation_fusion", args=args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
