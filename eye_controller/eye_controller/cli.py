@@ -6,6 +6,7 @@ Usage (angles on the command line in degrees, Fick gaze angles: horizontal + lef
     eye-plan batch --n 250 --min-amp 5 --max-amp 40 --seed S [--torsion listing|free] --json
     eye-plan series [--direction right|left|up|down] [--amplitudes 5 10 20 30 40 50 55] --json
     eye-plan bench [--n 60] [--seed S] --json
+    eye-plan vor [--freq 0.5 1 2 4] [--amplitude-deg 5] [--cycles 2] [--step-deg D] [--seed S] --json
 
 ``--json`` prints exactly one JSON object on stdout; the progress bar (batch, series, bench) goes to
 stderr and only when stderr is a terminal.
@@ -308,6 +309,16 @@ def bench(args) -> dict:
     return report
 
 
+def vor(args) -> dict:
+    """The VOR experiment (:func:`eye_controller.vor.vor_experiment`) with a progress bar on a terminal."""
+    from eye_controller.vor import vor_experiment
+
+    runs = len(args.freq) + (args.step_deg is not None)
+    with tqdm(total=runs, desc="head motions", unit="run", file=sys.stderr, disable=not sys.stderr.isatty()) as bar:
+        return vor_experiment(tuple(args.freq), head_amplitude_deg=args.amplitude_deg, cycles=args.cycles,
+                              step_deg=args.step_deg, seed=args.seed, progress=lambda: bar.update(1))
+
+
 def _parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--torsion", choices=("listing", "free"), default="listing",
@@ -353,6 +364,15 @@ def _parser() -> argparse.ArgumentParser:
     bench_parser.add_argument("--n", type=int, default=60)
     bench_parser.add_argument("--seed", type=int, default=1)
     bench_parser.add_argument("--solvers", nargs="+", choices=SOLVERS, default=list(SOLVERS))
+    vor_parser = commands.add_parser("vor", parents=[common],
+                                     help="gaze stabilisation on a moving head: VOR gain and phase per frequency "
+                                          "(the default description; the planner's options do not apply)")
+    vor_parser.add_argument("--freq", nargs="+", type=float, default=[0.5, 1.0, 2.0, 4.0], metavar="HZ",
+                            help="head yaw sinusoid frequencies, Hz (default 0.5 1 2 4)")
+    vor_parser.add_argument("--amplitude-deg", type=float, default=5.0, help="head amplitude, deg (default 5)")
+    vor_parser.add_argument("--cycles", type=float, default=2.0, help="cycles fitted per frequency (default 2)")
+    vor_parser.add_argument("--step-deg", type=float, default=None, help="also a head torque step of this size, deg")
+    vor_parser.add_argument("--seed", type=int, default=0, help="the head IMU's seed")
     return parser
 
 
@@ -367,13 +387,18 @@ def main(argv=None) -> int:
         if not all(0.0 < a <= 90.0 for a in args.amplitudes):
             parser.error("series needs amplitudes in (0, 90] deg")
         result = series(args)
+    elif args.command == "vor":
+        if not all(0.05 <= f <= 20.0 for f in args.freq) or not 0.0 < args.amplitude_deg <= 20.0 \
+                or not 0.5 <= args.cycles <= 50.0:
+            parser.error("vor needs --freq in [0.05, 20] Hz, --amplitude-deg in (0, 20], --cycles in [0.5, 50]")
+        result = vor(args)
     elif args.command == "bench":
         if args.n < 1:
             parser.error("bench needs --n >= 1")
         result = bench(args)
     else:
         if args.to_gaze is None:
-            parser.error("give --to-gaze H V (degrees), or a subcommand: batch, series, bench")
+            parser.error("give --to-gaze H V (degrees), or a subcommand: batch, series, bench, vor")
         result = single(args)
     if args.json:
         print(json.dumps(result))

@@ -10,7 +10,8 @@ clamped to it, direction kept; each case is counted. The two :class:`~eye_plant_
 sample at their own rate on the simulated clock (sample k at ``k / rate``): their truth is the state
 interpolated between the physics steps around the sample's time (orientation along the geodesic,
 angular velocity linearly, the angular acceleration the step's difference quotient), so the samples
-do not depend on how the plant groups its steps into ticks.
+do not depend on how the plant groups its steps into ticks. :class:`ServoedMovingHead` adds the
+XM430s, for the experiments that run without the plant node (fusion, VOR).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from eye_description.description import MotorSpec
 from eye_description.frames import HEAD_FRAME
 from eye_description.head import ImuSpec
 
@@ -27,6 +29,7 @@ from . import so3
 from .dynamics import EyeModel
 from .head import CoupledStepper, EyeHeadModel, EyeHeadState, HeadModel
 from .imu import SimulatedImu, body_specific_force
+from .motor import MotorBank, OperatingMode
 
 #: The plant's head: ``fixed`` to the world (today's plant) or ``free`` on its neck.
 HEAD_MODES = ("fixed", "free")
@@ -164,3 +167,34 @@ class MovingHead:
         eye, head = self.eye_readings, self.head_readings
         self.eye_readings, self.head_readings = [], []
         return eye, head
+
+
+class ServoedMovingHead:
+    """The experiments' robot: :class:`MovingHead` (the eye on its head, with its IMUs) and the six XM430s
+    in position mode, loaded by the cables' pull (as :class:`~eye_plant_sim.head.HeadedPlant`), stepped
+    one physics step at a time; the IMU samples collect in ``eye_samples`` and ``head_samples``."""
+
+    def __init__(self, eye: EyeModel, motor: MotorSpec, eye_in_head: np.ndarray, motor0_rad: np.ndarray,
+                 head: HeadModel | None, imu: ImuSpec | None, imu_seed: int = 0):
+        self.eye = eye
+        self.moving = MovingHead(eye, eye_in_head, head, imu, imu_seed)
+        self.motors = MotorBank(motor, eye.n_cables, motor0_rad)
+        self.eye_samples: list[ImuReading] = []
+        self.head_samples: list[ImuReading] = []
+
+    @property
+    def state(self) -> EyeHeadState:
+        return self.moving.state
+
+    def step(self, time_s: float, dt_s: float, goal_position_rad: np.ndarray, head_torque=None) -> None:
+        """Advance from ``time_s`` by ``dt_s`` with the motors toward ``goal_position_rad`` (rad) and, on a
+        free head, ``head_torque`` (N·m, head frame) applied from ``time_s``."""
+        tensions = self.eye.tensions(self.moving.state.eye_in_head, self.motors.position_rad)
+        self.motors.step(dt_s, mode=OperatingMode.POSITION, torque_enabled=True, goal_position_rad=goal_position_rad,
+                         load_torque_nm=tensions * self.eye.spindle_radius_m)
+        if head_torque is not None:
+            self.moving.apply_head_torque(head_torque, time_s)
+        self.moving.advance(time_s, dt_s, self.motors.position_rad[None, :])
+        eye, head = self.moving.take_imu_readings()
+        self.eye_samples += eye
+        self.head_samples += head

@@ -97,8 +97,7 @@ def fusion_experiment(duration_s: float = 4.0, targets_deg=DEFAULT_TARGETS_DEG, 
     from eye_plant_sim.dynamics import EyeModel
     from eye_plant_sim.eye_camera import EyeCamera
     from eye_plant_sim.head import HeadModel
-    from eye_plant_sim.motor import MotorBank, OperatingMode
-    from eye_plant_sim.moving_head import MovingHead
+    from eye_plant_sim.moving_head import ServoedMovingHead
     from eye_plant_sim.statics import orientation_from_angles, solve_equilibrium
 
     from .markers import MarkerOrientation
@@ -122,8 +121,8 @@ def fusion_experiment(duration_s: float = 4.0, targets_deg=DEFAULT_TARGETS_DEG, 
             raise RuntimeError(f"no no-slack equilibrium for the target ({horizontal}, {vertical}) deg")
         goals.append(equilibrium.motor_positions_rad)
     start = solve_equilibrium(eye, np.eye(3))
-    moving = MovingHead(eye, start.rotation, head, robot_imu, imu_seed=seed)
-    motors = MotorBank(description.motor, eye.n_cables, start.motor_positions_rad)
+    robot = ServoedMovingHead(eye, description.motor, start.rotation, start.motor_positions_rad, head, robot_imu, seed)
+    moving = robot.moving
     camera, panel = load_camera_and_panel()
     eye_camera = EyeCamera(camera, panel, noise_sigma=5.0, blur_px=1.0, seed=seed)
     markers = MarkerOrientation(camera.camera_matrix, camera.distortion, panel, camera.R_eye_camera,
@@ -137,7 +136,7 @@ def fusion_experiment(duration_s: float = 4.0, targets_deg=DEFAULT_TARGETS_DEG, 
     truth = np.empty((steps + 1, 3, 3))
     speed = np.empty(steps + 1)
     truth[0], speed[0] = moving.state.eye_in_head, 0.0
-    eye_samples, head_samples, vision = [], [], []   # vision: (arrival_s, stamp_s, rotation or None)
+    vision = []   # (arrival_s, stamp_s, rotation or None)
     goal = start.motor_positions_rad
     for index in range(steps + 1):
         now = times[index]
@@ -153,18 +152,12 @@ def fusion_experiment(duration_s: float = 4.0, targets_deg=DEFAULT_TARGETS_DEG, 
             break
         if now >= rest_s:
             goal = goals[int((now - rest_s) // fixation_s) % len(goals)]
-        tensions = eye.tensions(moving.state.eye_in_head, motors.position_rad)
-        motors.step(physics_dt_s, mode=OperatingMode.POSITION, torque_enabled=True, goal_position_rad=goal,
-                    load_torque_nm=tensions * eye.spindle_radius_m)
-        if free:
-            moving.apply_head_torque([0.0, 0.0, head_torque_n_m * math.sin(2.0 * math.pi * head_frequency_hz * now)],
-                                     now)
-        moving.advance(now, physics_dt_s, motors.position_rad[None, :])
+        torque = ([0.0, 0.0, head_torque_n_m * math.sin(2.0 * math.pi * head_frequency_hz * now)] if free
+                  else None)
+        robot.step(now, physics_dt_s, goal, torque)
         truth[index + 1] = moving.state.eye_in_head
         speed[index + 1] = math.degrees(float(np.linalg.norm(moving.state.relative_omega)))
-        eye_new, head_new = moving.take_imu_readings()
-        eye_samples += eye_new
-        head_samples += head_new
+    eye_samples, head_samples = robot.eye_samples, robot.head_samples
 
     stamps = np.array([s.stamp_s for s in eye_samples])
     eye_gyro = np.array([s.angular_velocity for s in eye_samples])

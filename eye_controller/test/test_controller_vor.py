@@ -1,0 +1,68 @@
+"""Gaze stabilisation (eye_controller.vor): the VOR on a robot that is not the controller's model.
+
+The robot has stiffer cables and a heavier globe than the controller's description
+(:func:`eye_controller.vor.robot_description`), its head IMU the BMI088's drawn errors (bias, scale,
+misalignment, noise), and its head is driven through the neck by torques, not moved ideally.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from eye_controller.plant_models import PlantModels
+from eye_controller.vor import GazeStabilizer, VorConfig, lead_coefficients, vor_experiment
+from eye_description.description import load_description
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return PlantModels(load_description(with_camera=False))
+
+
+def test_the_lead_inverts_the_servos_and_the_eye(plant):
+    """The first-order lead is the servos' lag plus the eye's own delay (its damped ~10 Hz mode on the
+    cables, 2ζ/ωₙ ≈ 24 ms from the linear model's poles), and the second-order term is positive."""
+    first, second = lead_coefficients(plant)
+    assert plant.servo_lag_s + 0.010 < first < plant.servo_lag_s + 0.045
+    assert 0.0 < second < first ** 2
+
+
+def test_vor_gain_and_phase_on_a_driven_head_match_the_human_reflex():
+    """At 4 Hz, where the servos' and the eye's lags matter most (one cycle after half a cycle's
+    transient; eye-plan vor gives the others), the reflex's gain is within the human 0.9–1.0 band widened
+    by 0.05 (the fit over one cycle of a driven, noisy robot), its phase within 10°, and the gaze in the
+    world moves by less than a fifth of the head's swing."""
+    report = vor_experiment(frequencies_hz=(4.0,), cycles=1.0, rest_s=0.3)
+    for entry in report["frequencies"]:
+        assert 0.85 <= entry["gain"] <= 1.05, entry
+        assert abs(entry["phase_deg"]) <= 10.0, entry
+        assert entry["head_amplitude_deg"] > 4.0
+        assert entry["gaze_error_max_deg"] < 0.2 * entry["head_amplitude_deg"], entry
+        assert entry["outside_workspace"] == 0
+
+
+def test_a_gaze_outside_the_workspace_holds_the_last_command_and_is_counted(plant):
+    start = plant.equilibrium(Rotation.identity())
+    stabilizer = GazeStabilizer(plant, VorConfig(control_period_s=0.005, lead_s=0.0, lead2_s2=0.0))
+    stabilizer.start(np.eye(3), start.command)
+    # A head turning at 2000 °/s for 0.1 s: 200°, far beyond any no-slack orientation of the eye.
+    commands = [stabilizer.update([0.0, 0.0, math.radians(2000.0)]) for _ in range(20)]
+    assert stabilizer.counters.outside_workspace > 0
+    steps = np.abs(np.diff(np.vstack([start.command, *commands]), axis=0))
+    assert np.all(steps <= stabilizer.max_step_rad + 1e-12)          # never faster than the saccades' limit
+    assert stabilizer.counters.speed_limited > 0
+
+
+def test_the_head_gyros_bias_is_calibrated_away(plant):
+    start = plant.equilibrium(Rotation.identity())
+    stabilizer = GazeStabilizer(plant, VorConfig(lead_s=0.0, lead2_s2=0.0))
+    bias = np.array([0.01, -0.015, 0.017])
+    stabilizer.calibrate(bias + np.random.default_rng(0).normal(0.0, 1e-4, (200, 3)))
+    stabilizer.start(np.eye(3), start.command)
+    for _ in range(100):
+        command = stabilizer.update(bias)
+    np.testing.assert_allclose(command, start.command, atol=1e-4)
+    with pytest.raises(ValueError, match="lead_s"):
+        VorConfig(lead_s=-1.0)
