@@ -22,6 +22,7 @@ setup(
         "console_scripts": [
             "saccade_planner = eye_controller.saccade_planner_node:main",
             "eye-plan = eye_controller.cli:main",
+            "gaze_stabilizer = eye_controller.gaze_stabilizer_node:main",
         ],
     },
 )
