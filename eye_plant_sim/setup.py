@@ -22,6 +22,7 @@ setup(
         "console_scripts": [
             "plant_sim = eye_plant_sim.plant_sim_node:main",
             "eye-sim = eye_plant_sim.cli:main",
+            "head_motion = eye_plant_sim.head_motion_node:main",
         ],
     },
 )

@@ -188,8 +188,9 @@ def vor_experiment(frequencies_hz=(0.5, 1.0, 2.0, 4.0), head_amplitude_deg: floa
                    rest_s: float = 0.5, progress=None) -> dict:
     """Drive the free head with yaw torques and stabilise the gaze (module doc); the JSON-ready report.
 
-    Per frequency the torque is the neck's impedance at that frequency times ``head_amplitude_deg``
-    (so the head turns by about that much at every frequency); after ``rest_s`` at rest (the head gyro's
+    Per frequency the torque is sized by the neck's impedance
+    (:func:`eye_plant_sim.head_motion.torque_for_amplitude`: the head turns by about ``head_amplitude_deg``
+    at every frequency); after ``rest_s`` at rest (the head gyro's
     bias calibration) the reflex starts with the torque, and gain and phase are fitted over ``cycles``
     after ``settle_cycles``: ``gain = |eye in head| / |head|``, ``phase_deg`` of the eye-in-head's
     phasor against the perfect reflex's ``−head`` (positive: the eye leads). The gaze error is the angle
@@ -200,6 +201,7 @@ def vor_experiment(frequencies_hz=(0.5, 1.0, 2.0, 4.0), head_amplitude_deg: floa
     from eye_description.head import load_head
     from eye_plant_sim.dynamics import EyeModel
     from eye_plant_sim.head import HeadModel
+    from eye_plant_sim.head_motion import HeadTorqueProfile, torque_for_amplitude
     from eye_plant_sim.moving_head import ServoedMovingHead
 
     description = load_description(with_camera=False)
@@ -207,7 +209,6 @@ def vor_experiment(frequencies_hz=(0.5, 1.0, 2.0, 4.0), head_amplitude_deg: floa
     robot_eye = EyeModel.from_description(robot_description(description))
     head_description = load_head()
     head = HeadModel.from_spec(head_description.head)
-    k, inertia, damping = head.neck_stiffness[2, 2], head.inertia[2, 2], head.neck_damping_n_m_s
     start = plant.equilibrium(Rotation.identity())
     config = config or VorConfig()
     control_steps = int(round(config.control_period_s / physics_dt_s))
@@ -232,7 +233,7 @@ def vor_experiment(frequencies_hz=(0.5, 1.0, 2.0, 4.0), head_amplitude_deg: floa
                 gaze_start = robot.state.eye_world.copy()
             if index >= steps_rest and (index - steps_rest) % control_steps == 0:
                 command = stabilizer.update(robot.head_samples[-1].angular_velocity)
-            torque = torque_of(now - rest_s) if index >= steps_rest else np.zeros(3)
+            torque = torque_of(now - rest_s)
             robot.step(now, physics_dt_s, command, torque)
             head_world[index + 1], eye_world[index + 1] = robot.state.head_world, robot.state.eye_world
         if progress is not None:
@@ -250,12 +251,10 @@ def vor_experiment(frequencies_hz=(0.5, 1.0, 2.0, 4.0), head_amplitude_deg: floa
                        f"head IMU {head_description.imu.part} with its data sheet's errors (seed {seed})",
               "frequencies": []}
     for frequency in frequencies_hz:
-        w = 2.0 * math.pi * frequency
-        impedance = abs(complex(k - inertia * w * w, damping * w))
-        amplitude = impedance * math.radians(head_amplitude_deg)
+        amplitude = torque_for_amplitude(head, math.radians(head_amplitude_deg), frequency)
         duration = (settle_cycles + cycles) / frequency
         times, head_world, eye_world, gaze_start, stabilizer = run(
-            lambda t: np.array([0.0, 0.0, amplitude * math.sin(w * t)]), duration)
+            HeadTorqueProfile("sine", amplitude, frequency).torque_at, duration)
         fitted = times >= settle_cycles / frequency
         head_phasor = _sinusoid_fit(times[fitted], _yaw(head_world[fitted]), frequency)
         in_head = _yaw(np.swapaxes(head_world, 1, 2) @ eye_world)
@@ -269,8 +268,8 @@ def vor_experiment(frequencies_hz=(0.5, 1.0, 2.0, 4.0), head_amplitude_deg: floa
             "outside_workspace": stabilizer.counters.outside_workspace,
             "speed_limited": stabilizer.counters.speed_limited})
     if step_deg is not None:
-        torque = np.array([0.0, 0.0, k * math.radians(step_deg)])
-        times, head_world, eye_world, gaze_start, stabilizer = run(lambda t: torque, step_duration_s)
+        step = HeadTorqueProfile("step", torque_for_amplitude(head, math.radians(step_deg), 0.0))
+        times, head_world, eye_world, gaze_start, stabilizer = run(step.torque_at, step_duration_s)
         after = times >= 0.0
         error = gaze_error_deg(eye_world[after], gaze_start)
         head_deg = np.degrees(_yaw(head_world[after]))

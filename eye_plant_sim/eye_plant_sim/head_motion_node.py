@@ -1,0 +1,107 @@
+"""Node ``head_motion``: the head-motion source of the experiments, ``head/torque`` from a profile.
+
+Publishes geometry_msgs/WrenchStamped on ``head/torque`` (frame ``head``, N·m) from a
+:class:`~eye_plant_sim.head_motion.HeadTorqueProfile`: ``profile`` (off, sine, step), ``amplitude_deg``
+(the head swing or step wanted, sized by the neck of ``head.yaml``: :func:`torque_for_amplitude`) or
+``amplitude_n_m`` (when ``amplitude_deg`` is 0), ``frequency_hz``, ``start_s`` (simulated or node time),
+``axis`` (x, y or z of the head).
+
+- **Lockstep** (``lockstep: true``, with the plant's ``head_torque_gate``): the plant's tick from ``t``
+  waits for a torque stamped ``t``. The node sends the torque stamped 0 once the plant subscribes, then,
+  for every ``/clock`` time ``c`` the plant publishes (it is then at ``c``), the torque stamped ``c``:
+  one per tick, the same run on any machine.
+- Otherwise it publishes every ``1 / rate_hz`` of node time, stamped now.
+"""
+
+from __future__ import annotations
+
+import math
+
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
+from rosgraph_msgs.msg import Clock as ClockMessage
+
+from eye_description.frames import HEAD_FRAME
+from eye_description.head import load_head
+from eye_description.node_main import spin_node
+
+from .head import HeadModel
+from .head_motion import PROFILES, HeadTorqueProfile, torque_for_amplitude
+from .head_publisher import HEAD_TORQUE_TOPIC
+
+AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
+
+
+def _float(description: str, low: float, high: float) -> ParameterDescriptor:
+    return ParameterDescriptor(description=description, read_only=True,
+                               floating_point_range=[FloatingPointRange(from_value=low, to_value=high)])
+
+
+class HeadMotionNode(Node):
+    """Publishes the profile's head torque (module doc)."""
+
+    def __init__(self):
+        super().__init__("head_motion")
+        self.declare_parameter("profile", "sine", ParameterDescriptor(
+            description=f"one of {PROFILES}", read_only=True))
+        self.declare_parameter("amplitude_deg", 5.0, _float("deg of head swing (sine) or step; 0: amplitude_n_m",
+                                                           0.0, 30.0))
+        self.declare_parameter("amplitude_n_m", 0.0, _float("N*m, when amplitude_deg is 0", -100.0, 100.0))
+        self.declare_parameter("frequency_hz", 1.0, _float("Hz of the sinusoid", 0.01, 100.0))
+        self.declare_parameter("start_s", 0.0, _float("s: no torque before", 0.0, 1e6))
+        self.declare_parameter("axis", "z", ParameterDescriptor(description="head axis: x, y or z", read_only=True))
+        self.declare_parameter("lockstep", False, ParameterDescriptor(
+            description="one torque per plant tick, stamped with the tick's start (head_torque_gate)", read_only=True))
+        self.declare_parameter("rate_hz", 200.0, _float("Hz of publication without lockstep", 1.0, 2000.0))
+        value = lambda name: self.get_parameter(name).value      # noqa: E731
+        kind, axis = value("profile"), value("axis")
+        if axis not in AXES:
+            raise ValueError(f"axis must be x, y or z, got {axis!r}")
+        amplitude = value("amplitude_n_m")
+        if value("amplitude_deg") > 0.0:
+            head = HeadModel.from_spec(load_head().head)
+            amplitude = torque_for_amplitude(head, math.radians(value("amplitude_deg")),
+                                             value("frequency_hz") if kind == "sine" else 0.0, "xyz".index(axis))
+        self.profile = HeadTorqueProfile(kind, amplitude, value("frequency_hz"), value("start_s"), AXES[axis])
+        self.publisher = self.create_publisher(WrenchStamped, HEAD_TORQUE_TOPIC,
+                                               QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        self.published = 0
+        self._last_ns = -1
+        if value("lockstep"):
+            self.create_subscription(ClockMessage, "/clock", self._on_clock, 10)
+            self._first = self.create_timer(0.05, self._send_first)
+        else:
+            self.create_timer(1.0 / value("rate_hz"), lambda: self._send(self.get_clock().now().nanoseconds))
+        self.get_logger().info(f"head torque: {kind}, {amplitude:.4f} N*m about {axis}")
+
+    def _send_first(self) -> None:
+        if self.publisher.get_subscription_count():
+            self._first.cancel()
+            self._send(0)
+
+    def _on_clock(self, message: ClockMessage) -> None:
+        self._send(Time.from_msg(message.clock).nanoseconds)
+
+    def _send(self, stamp_ns: int) -> None:
+        if stamp_ns <= self._last_ns:
+            return
+        self._last_ns = stamp_ns
+        message = WrenchStamped()
+        message.header.stamp = Time(nanoseconds=stamp_ns).to_msg()
+        message.header.frame_id = HEAD_FRAME
+        t = message.wrench.torque
+        t.x, t.y, t.z = self.profile.torque_at(stamp_ns * 1e-9).tolist()
+        self.publisher.publish(message)
+        self.published += 1
+
+
+def main(args=None) -> int:
+    """Run the source until Ctrl-C (SIGINT), SIGTERM or an external shutdown (:func:`spin_node`)."""
+    return spin_node(HeadMotionNode, name="head_motion", args=args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
