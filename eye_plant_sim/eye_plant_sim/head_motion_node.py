@@ -19,6 +19,7 @@ import math
 
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
@@ -72,7 +73,8 @@ class HeadMotionNode(Node):
         self._last_ns = -1
         if value("lockstep"):
             self.create_subscription(ClockMessage, "/clock", self._on_clock, 10)
-            self._first = self.create_timer(0.05, self._send_first)
+            # On the steady clock: simulated time stands still until this first torque has come.
+            self._first = self.create_timer(0.05, self._send_first, clock=Clock(clock_type=ClockType.STEADY_TIME))
         else:
             self.create_timer(1.0 / value("rate_hz"), lambda: self._send(self.get_clock().now().nanoseconds))
         self.get_logger().info(f"head torque: {kind}, {amplitude:.4f} N*m about {axis}")

@@ -180,14 +180,22 @@ def _bench_main(argv: list[str]) -> int:
     args = parser.parse_args(argv)
     if args.frames < 2:
         parser.error("--frames must be at least 2")
-    bar = None
-    if sys.stderr.isatty():
-        from tqdm import tqdm
-        bar = tqdm(total=args.frames, desc="rendering", file=sys.stderr)
-    result = benchmark(args.frames, args.seed, progress=None if bar is None else (lambda: bar.update(1)))
-    if bar is not None:
-        bar.close()
-    if args.json:
+    result = _with_progress(args.frames, "rendering", lambda progress: benchmark(args.frames, args.seed, progress))
+    return _print(result, args.json)
+
+
+def _with_progress(total: int, description: str, run):
+    """``run(progress)`` with a progress bar on stderr when it is a terminal (``progress`` None otherwise)."""
+    if not sys.stderr.isatty():
+        return run(None)
+    from tqdm import tqdm
+
+    with tqdm(total=total, desc=description, file=sys.stderr) as bar:
+        return run(lambda: bar.update(1))
+
+
+def _print(result: dict, as_json: bool) -> int:
+    if as_json:
         print(json.dumps(result))
     else:
         for key, value in result.items():
@@ -214,22 +222,11 @@ def _fusion_main(argv: list[str]) -> int:
         parser.error("--duration-s must exceed 1.5 s (1 s at rest, then saccades)")
     if args.latency_ms < 0.0 or args.jitter_ms < 0.0 or args.imu_noise_factor <= 0.0:
         parser.error("--latency-ms and --jitter-ms must be >= 0, --imu-noise-factor > 0")
-    bar = None
-    if sys.stderr.isatty():
-        from tqdm import tqdm
-        bar = tqdm(total=int(args.duration_s * 30.0) + 1, desc="frames", file=sys.stderr)
-    result = fusion_experiment(args.duration_s, seed=args.seed, vision_latency_s=1e-3 * args.latency_ms,
-                               vision_jitter_s=1e-3 * args.jitter_ms, imu_noise_factor=args.imu_noise_factor,
-                               head_torque_n_m=args.head_torque_nm,
-                               progress=None if bar is None else (lambda: bar.update(1)))
-    if bar is not None:
-        bar.close()
-    if args.json:
-        print(json.dumps(result))
-    else:
-        for key, value in result.items():
-            print(f"{key}: {value}")
-    return 0
+    result = _with_progress(int(args.duration_s * 30.0) + 1, "frames", lambda progress: fusion_experiment(
+        args.duration_s, seed=args.seed, vision_latency_s=1e-3 * args.latency_ms,
+        vision_jitter_s=1e-3 * args.jitter_ms, imu_noise_factor=args.imu_noise_factor,
+        head_torque_n_m=args.head_torque_nm, progress=progress))
+    return _print(result, args.json)
 
 
 def main(argv: list[str] | None = None) -> int:
