@@ -6,7 +6,6 @@ filter; vision has noise and a jittered delay. The truth is a rotation integrate
 piecewise-constant angular velocities (one per IMU period), so the gyro's integral is the truth's.
 """
 
-import dataclasses
 import math
 
 import numpy as np
