@@ -7,9 +7,11 @@ Publishes geometry_msgs/WrenchStamped on ``head/torque`` (frame ``head``, N·m) 
 ``axis`` (x, y or z of the head).
 
 - **Lockstep** (``lockstep: true``, with the plant's ``head_torque_gate``): the plant's tick from ``t``
-  waits for a torque stamped ``t``. The node sends the torque stamped 0 once the plant subscribes, then,
-  for every ``/clock`` time ``c`` the plant publishes (it is then at ``c``), the torque stamped ``c``:
-  one per tick, the same run on any machine.
+  waits for a torque stamped ``t``, and ``/clock`` comes only every few ticks (the plant's
+  ``clock_rate_hz``). The node sends one torque per tick (``tick_s``, the plant's tick) ahead of time,
+  each stamped with its tick's start: up to ``ahead_s`` once the plant subscribes, then up to
+  ``c + ahead_s`` for every ``/clock`` time ``c`` (``ahead_s`` must exceed the clock's period). The
+  profile is a function of time, so the run is the same on any machine.
 - Otherwise it publishes every ``1 / rate_hz`` of node time, stamped now.
 """
 
@@ -57,6 +59,8 @@ class HeadMotionNode(Node):
         self.declare_parameter("lockstep", False, ParameterDescriptor(
             description="one torque per plant tick, stamped with the tick's start (head_torque_gate)", read_only=True))
         self.declare_parameter("rate_hz", 200.0, _float("Hz of publication without lockstep", 1.0, 2000.0))
+        self.declare_parameter("tick_s", 0.005, _float("s, the plant's tick (lockstep)", 1e-4, 1.0))
+        self.declare_parameter("ahead_s", 0.05, _float("s of torques sent ahead of /clock (lockstep)", 0.0, 1.0))
         value = lambda name: self.get_parameter(name).value      # noqa: E731
         kind, axis = value("profile"), value("axis")
         if axis not in AXES:
@@ -71,6 +75,8 @@ class HeadMotionNode(Node):
                                                QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         self.published = 0
         self._last_ns = -1
+        self._tick_ns = int(round(1e9 * value("tick_s")))
+        self._ahead_ns = int(round(1e9 * value("ahead_s")))
         if value("lockstep"):
             self.create_subscription(ClockMessage, "/clock", self._on_clock, 10)
             # On the steady clock: simulated time stands still until this first torque has come.
@@ -82,10 +88,17 @@ class HeadMotionNode(Node):
     def _send_first(self) -> None:
         if self.publisher.get_subscription_count():
             self._first.cancel()
-            self._send(0)
+            self._send_until(self._ahead_ns)
 
     def _on_clock(self, message: ClockMessage) -> None:
-        self._send(Time.from_msg(message.clock).nanoseconds)
+        self._send_until(Time.from_msg(message.clock).nanoseconds + self._ahead_ns)
+
+    def _send_until(self, until_ns: int) -> None:
+        """One torque per tick, from the tick after the last one sent up to ``until_ns``."""
+        stamp = 0 if self._last_ns < 0 else self._last_ns + self._tick_ns
+        while stamp <= until_ns:
+            self._send(stamp)
+            stamp += self._tick_ns
 
     def _send(self, stamp_ns: int) -> None:
         if stamp_ns <= self._last_ns:

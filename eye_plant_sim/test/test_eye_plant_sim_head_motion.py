@@ -39,18 +39,21 @@ def test_a_sinusoid_sized_by_the_neck_swings_the_head_by_the_amplitude_asked():
 
 
 @pytest.mark.dds
-def test_in_lockstep_the_node_sends_one_torque_per_tick_stamped_with_its_start(ros_run, ros_probe):
+def test_in_lockstep_the_node_sends_one_torque_per_tick_ahead_of_the_clock(ros_run, ros_probe):
+    """The plant's tick from t waits for a torque stamped t, and /clock comes every few ticks: the node
+    sends each tick's torque, stamped with its start, up to ahead_s beyond the newest /clock."""
     torques = ros_probe.subscribe(WrenchStamped, "head/torque", qos=100)
     clock = ros_probe.publisher(ClockMessage, "/clock")
     ros_run("eye_plant_sim", "head_motion", "--ros-args", "-p", "lockstep:=true", "-p", "profile:=sine",
-            "-p", "amplitude_n_m:=2.0", "-p", "amplitude_deg:=0.0", "-p", "frequency_hz:=10.0")
-    ros_probe.wait(lambda: torques, 60.0, "the first torque (stamped 0, once the plant listens)")
+            "-p", "amplitude_n_m:=2.0", "-p", "amplitude_deg:=0.0", "-p", "frequency_hz:=10.0",
+            "-p", "ahead_s:=0.02")
+    ros_probe.wait(lambda: len(torques) == 5, 60.0, "the torques up to 20 ms (once the plant listens)")
     ros_probe.wait(lambda: clock.get_subscription_count(), 60.0, "the node's /clock subscription")
-    for tick in range(1, 6):
-        clock.publish(ClockMessage(clock=Time(nanoseconds=tick * 5_000_000).to_msg()))
-    ros_probe.wait(lambda: len(torques) == 6, 60.0, "a torque per tick")
+    for clock_ms in (20, 40):                      # the plant's /clock every 4 ticks
+        clock.publish(ClockMessage(clock=Time(nanoseconds=clock_ms * 1_000_000).to_msg()))
+    ros_probe.wait(lambda: len(torques) == 13, 60.0, "a torque per tick up to 60 ms")
     stamps = [Time.from_msg(m.header.stamp).nanoseconds for m in torques]
-    assert stamps == [k * 5_000_000 for k in range(6)]
+    assert stamps == [k * 5_000_000 for k in range(13)]
     for message, stamp in zip(torques, stamps):
         assert message.header.frame_id == "head"
         assert message.wrench.torque.z == pytest.approx(2.0 * math.sin(2 * math.pi * 10.0 * stamp * 1e-9))
