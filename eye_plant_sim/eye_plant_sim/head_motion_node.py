@@ -9,7 +9,8 @@ Publishes geometry_msgs/WrenchStamped on ``head/torque`` (frame ``head``, N·m) 
 - **Lockstep** (``lockstep: true``, with the plant's ``head_torque_gate``): the plant's tick from ``t``
   waits for a torque stamped ``t``, and ``/clock`` comes only every few ticks (the plant's
   ``clock_rate_hz``). The node sends one torque per tick (``tick_s``, the plant's tick) ahead of time,
-  each stamped with its tick's start: up to ``ahead_s`` once the plant subscribes, then up to
+  each stamped with its tick's start: up to ``ahead_s`` once the plant (the node ``plant_node``)
+  subscribes — not merely any subscriber, such as the recorder, or the plant would miss them — then up to
   ``c + ahead_s`` for every ``/clock`` time ``c`` (``ahead_s`` must exceed the clock's period). The
   profile is a function of time, so the run is the same on any machine.
 - Otherwise it publishes every ``1 / rate_hz`` of node time, stamped now.
@@ -61,6 +62,8 @@ class HeadMotionNode(Node):
         self.declare_parameter("rate_hz", 200.0, _float("Hz of publication without lockstep", 1.0, 2000.0))
         self.declare_parameter("tick_s", 0.005, _float("s, the plant's tick (lockstep)", 1e-4, 1.0))
         self.declare_parameter("ahead_s", 0.05, _float("s of torques sent ahead of /clock (lockstep)", 0.0, 1.0))
+        self.declare_parameter("plant_node", "plant_sim", ParameterDescriptor(
+            description="lockstep: the node whose head/torque subscription the first torques wait for", read_only=True))
         value = lambda name: self.get_parameter(name).value      # noqa: E731
         kind, axis = value("profile"), value("axis")
         if axis not in AXES:
@@ -86,7 +89,8 @@ class HeadMotionNode(Node):
         self.get_logger().info(f"head torque: {kind}, {amplitude:.4f} N*m about {axis}")
 
     def _send_first(self) -> None:
-        if self.publisher.get_subscription_count():
+        plant = self.get_parameter("plant_node").value
+        if any(info.node_name == plant for info in self.get_subscriptions_info_by_topic(HEAD_TORQUE_TOPIC)):
             self._first.cancel()
             self._send_until(self._ahead_ns)
 

@@ -46,7 +46,7 @@ def test_in_lockstep_the_node_sends_one_torque_per_tick_ahead_of_the_clock(ros_r
     clock = ros_probe.publisher(ClockMessage, "/clock")
     ros_run("eye_plant_sim", "head_motion", "--ros-args", "-p", "lockstep:=true", "-p", "profile:=sine",
             "-p", "amplitude_n_m:=2.0", "-p", "amplitude_deg:=0.0", "-p", "frequency_hz:=10.0",
-            "-p", "ahead_s:=0.02")
+            "-p", "ahead_s:=0.02", "-p", "plant_node:=test_probe")
     ros_probe.wait(lambda: len(torques) == 5, 60.0, "the torques up to 20 ms (once the plant listens)")
     ros_probe.wait(lambda: clock.get_subscription_count(), 60.0, "the node's /clock subscription")
     for clock_ms in (20, 40):                      # the plant's /clock every 4 ticks
