@@ -74,11 +74,10 @@ def test_series_json_reports_both_phases_and_refuses_with_a_reason():
     assert beyond["accepted"] is False and beyond["reason"] == "outside_workspace" and beyond["detail"]
 
 
-@pytest.mark.slow
-def test_vor_json_gives_gain_and_phase_per_frequency():
-    result = run_json("vor", "--freq", "4", "--cycles", "0.5")
-    (entry,) = result["frequencies"]
-    assert entry["freq_hz"] == 4.0 and isinstance(entry["gain"], float) and isinstance(entry["phase_deg"], float)
-    assert 0.5 < entry["gain"] < 1.5 and result["human_gain_range"] == [0.9, 1.0]
-    refused = subprocess.run([EYE_PLAN, "vor", "--freq", "0", "--json"], capture_output=True, text=True, timeout=60)
-    assert refused.returncode == 2 and "vor needs --freq" in refused.stderr
+def test_vor_refuses_a_frequency_out_of_range(capsys):
+    """In process (argparse's exit 2); the experiment's JSON is checked by test_controller_vor."""
+    from eye_controller.cli import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["vor", "--freq", "0", "--json"])
+    assert exit_info.value.code == 2 and "vor needs --freq" in capsys.readouterr().err

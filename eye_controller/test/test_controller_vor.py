@@ -5,6 +5,7 @@ The robot has stiffer cables and a heavier globe than the controller's descripti
 misalignment, noise), and its head is driven through the neck by torques, not moved ideally.
 """
 
+import json
 import math
 
 import numpy as np
@@ -12,7 +13,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from eye_controller.plant_models import PlantModels
-from eye_controller.vor import GazeStabilizer, VorConfig, lead_coefficients, vor_experiment
+from eye_controller.vor import GazeStabilizer, VorConfig, lead_coefficients
 from eye_description.description import load_description
 
 
@@ -29,12 +30,18 @@ def test_the_lead_inverts_the_servos_and_the_eye(plant):
     assert 0.0 < second < first ** 2
 
 
-def test_vor_gain_and_phase_on_a_driven_head_match_the_human_reflex():
+def test_vor_gain_and_phase_on_a_driven_head_match_the_human_reflex(capsys):
     """At 4 Hz, where the servos' and the eye's lags matter most (one cycle after half a cycle's
     transient; eye-plan vor gives the others), the reflex's gain is within the human 0.9–1.0 band widened
     by 0.05 (the fit over one cycle of a driven, noisy robot), its phase within 10°, and the gaze in the
     world moves by less than a fifth of the head's swing."""
-    report = vor_experiment(frequencies_hz=(4.0,), cycles=1.0, rest_s=0.3)
+    from eye_controller.cli import main
+
+    assert main(["vor", "--freq", "4", "--cycles", "1", "--json"]) == 0      # eye-plan vor --json, in process
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.strip()]
+    assert len(lines) == 1
+    report = json.loads(lines[0])
+    assert report["human_gain_range"] == [0.9, 1.0]
     for entry in report["frequencies"]:
         assert 0.85 <= entry["gain"] <= 1.05, entry
         assert abs(entry["phase_deg"]) <= 10.0, entry
