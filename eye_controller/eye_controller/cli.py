@@ -14,17 +14,10 @@ stderr and only when stderr is a terminal.
 
 from __future__ import annotations
 
-import os
-
-# The planner's linear algebra is on small dense matrices (at most a few hundred rows), where BLAS
-# threads only contend for the cores: on this 2-core machine under load a 30×30 matrix exponential
-# took 14 ms with OpenBLAS's threads and 0.05 ms without. Set before numpy loads; a user's setting wins.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from dataclasses import replace
@@ -33,19 +26,18 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
-from eye_controller.execution import ExecutedRun, NonlinearPlant
+from eye_controller.blas import limit_to_one_thread
+from eye_controller.execution import SETTLE_S, ExecutedRun, NonlinearPlant
 from eye_controller.oculometrics import fit_duration, fit_peak_velocity, profile_shape
 from eye_controller.optimal_control import CostWeights
 from eye_controller.planner import PlannerConfig, SaccadePlan, SaccadePlanner
 from eye_controller.plant_models import PlantModels
 from eye_controller.qp import SOLVERS
 from eye_controller.statistics import SaccadeRun, batch_statistics
-from eye_controller.targets import TorsionRule, direction_from_angles, saccade_walk
+from eye_controller.targets import TorsionRule, direction_from_angles, random_saccades, saccade_walk
+from eye_description.cli_output import print_result
 from eye_description.description import PULLEY_MODELS, load_description, with_pulleys
 from eye_description.frames import MUSCLES, as_gaze_angles, gaze_direction, torsion_from_listing
-
-#: Time the plant runs after the plan's last command before the final orientation is read, s.
-SETTLE_S = 0.3
 
 #: The amplitudes of the thesis's skewness series (paper 001 Fig. 12), deg.
 SERIES_AMPLITUDES_DEG = (5.0, 10.0, 20.0, 30.0, 40.0, 50.0, 55.0)
@@ -79,7 +71,7 @@ def execute(planner: SaccadePlanner, plant: NonlinearPlant, plan: SaccadePlan, s
     Returns the :class:`SaccadeRun` for the statistics and the raw :class:`ExecutedRun`.
     """
     run = plant.run(plan.start, start_command, plan.command_at, plan.duration_s + SETTLE_S)
-    spindle_speed = np.abs(np.diff(run.motor_rad, axis=0)) / np.diff(run.times_s)[:, None]
+    spindle_speed = np.abs(np.diff(run.spindle_rad, axis=0)) / np.diff(run.times_s)[:, None]
     saccade_run = SaccadeRun(run.times_s, run.orientations, run.tensions_n, plan.target, plan.plan_time_s,
                              plan.duration_s, float(np.min(planner.limits.tension_min_n)),
                              float(np.max(spindle_speed)), speed_limited_fraction(planner, plan))
@@ -124,38 +116,18 @@ def single(args) -> dict:
         with open(args.trace, "w") as trace:
             json.dump({"times_s": raw.times_s.tolist(), "quaternions_xyzw": raw.orientations.as_quat().tolist(),
                        "tensions_n": raw.tensions_n.tolist(), "commands_rad": raw.commands_rad.tolist(),
-                       "spindle_rad": raw.motor_rad.tolist(), "muscles": list(MUSCLES),
+                       "spindle_rad": raw.spindle_rad.tolist(), "muscles": list(MUSCLES),
                        "knot_times_s": plan.knot_times_s.tolist(), "knot_commands_rad": plan.knot_commands_rad.tolist()},
                       trace)
     return result
 
 
-def random_saccades(planner: SaccadePlanner, count: int, min_amp_deg: float, max_amp_deg: float, seed: int,
-                    eccentricity_deg: float = 30.0, max_tries: int = 200):
-    """Seeded random (start, target direction) pairs, both ends feasible, amplitudes in [min, max]."""
-    rng = np.random.default_rng(seed)
-    listing = TorsionRule()
-    pairs = []
-    while len(pairs) < count:
-        for _ in range(max_tries):
-            h0, v0 = np.deg2rad(rng.uniform(-eccentricity_deg, eccentricity_deg, 2))
-            amplitude = np.deg2rad(rng.uniform(min_amp_deg, max_amp_deg))
-            heading = rng.uniform(0.0, 2.0 * np.pi)
-            start = listing.target(direction_from_angles(h0, v0))
-            start_direction = gaze_direction(start)
-            axis = start.apply([0.0, -np.sin(heading), np.cos(heading)])   # turns the gaze toward heading
-            direction = Rotation.from_rotvec(amplitude * axis).apply(start_direction)
-            h1, v1 = np.arctan2(direction[1], direction[0]), np.arcsin(np.clip(direction[2], -1, 1))
-            if max(abs(h1), abs(v1)) > np.deg2rad(eccentricity_deg) + amplitude:
-                continue
-            start_eq = planner.plant.equilibrium(start)
-            target_eq = planner.plant.equilibrium(listing.target(direction))
-            if start_eq.feasible and target_eq.feasible:
-                pairs.append((start, start_eq, direction))
-                break
-        else:
-            raise RuntimeError("could not draw a feasible saccade; the workspace is smaller than the sampling box")
-    return pairs
+def random_saccade_pairs(planner: SaccadePlanner, count: int, min_amp_deg: float, max_amp_deg: float, seed: int):
+    """(start, start equilibrium, target direction) of the thesis's batch
+    (:func:`~eye_controller.targets.random_saccades`)."""
+    pairs = random_saccades(lambda orientation: planner.plant.equilibrium(orientation).feasible, count, min_amp_deg,
+                            max_amp_deg, seed)
+    return [(start, planner.plant.equilibrium(start), direction) for start, direction in pairs]
 
 
 def walk_saccades(planner: SaccadePlanner, count: int, min_amp_deg: float, max_amp_deg: float, seed: int):
@@ -169,7 +141,7 @@ def walk_saccades(planner: SaccadePlanner, count: int, min_amp_deg: float, max_a
 
 
 def _progress(iterable, total, desc):
-    return tqdm(iterable, total=total, desc=desc, unit="saccade", file=sys.stderr, disable=not sys.stderr.isatty())
+    return tqdm(iterable, total=total, desc=desc, unit="saccade", file=sys.stderr, disable=None)
 
 
 def batch(args) -> dict:
@@ -177,7 +149,7 @@ def batch(args) -> dict:
     plant = NonlinearPlant(planner.plant.description)
     runs, refusals = [], {}
     pairs = walk_saccades(planner, args.n, args.min_amp, args.max_amp, args.seed) if args.walk \
-        else random_saccades(planner, args.n, args.min_amp, args.max_amp, args.seed)
+        else random_saccade_pairs(planner, args.n, args.min_amp, args.max_amp, args.seed)
     records = []
     for start, start_eq, direction in _progress(pairs, len(pairs), "saccades"):
         plan = planner.plan_gaze(direction, start, start_eq)
@@ -269,7 +241,7 @@ def series(args) -> dict:
 def bench(args) -> dict:
     """Planning latency (duration search included) per solver on the same random saccades."""
     planner = _planner(args)
-    pairs = random_saccades(planner, args.n, 5.0, 40.0, args.seed)
+    pairs = random_saccade_pairs(planner, args.n, 5.0, 40.0, args.seed)
     for start, start_eq, direction in pairs[:3]:          # warm-up (imports, caches), not timed
         planner.plan_gaze(direction, start, start_eq)
     report: dict = {"n": args.n, "seed": args.seed, "cpu_count": os.cpu_count(),
@@ -379,6 +351,7 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
+    limit_to_one_thread()
     if args.command == "batch":
         if args.n < 3 or not 0 < args.min_amp < args.max_amp:
             parser.error("batch needs --n >= 3 and 0 < --min-amp < --max-amp")
@@ -400,11 +373,7 @@ def main(argv=None) -> int:
         if args.to_gaze is None:
             parser.error("give --to-gaze H V (degrees), or a subcommand: batch, series, bench, vor")
         result = single(args)
-    if args.json:
-        print(json.dumps(result))
-    else:
-        for key, value in result.items():
-            print(f"{key}: {value}")
+    print_result(result, args.json)
     return 0
 
 

@@ -29,7 +29,7 @@ import math
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import QuaternionStamped
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
@@ -39,6 +39,7 @@ from sensor_msgs.msg import Imu, JointState
 from eye_description.description import load_description
 from eye_description.frames import HEAD_FRAME, MUSCLES
 from eye_description.node_main import spin_node
+from eye_description.parameters import declare
 from eye_description.rate_monitor import OK, WARN
 
 from .plant_models import PlantModels
@@ -47,28 +48,25 @@ from .vor import GazeStabilizer, VorConfig
 IMU_QOS = QoSProfile(depth=400, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def _float(description: str, low: float, high: float) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description, read_only=True,
-                               floating_point_range=[FloatingPointRange(from_value=low, to_value=high)])
-
-
 class GazeStabilizerNode(Node):
     """Streams the VOR's motor commands from the head gyro (module doc)."""
 
     def __init__(self):
         super().__init__("gaze_stabilizer")
-        self.declare_parameter("enabled", True, ParameterDescriptor(description="run the reflex"))
-        self.declare_parameter("calibration_s", 0.5, _float("s of head gyro at rest for its bias", 0.01, 60.0))
-        self.declare_parameter("control_period_s", 0.005, _float("s between commands", 0.0005, 0.05))
-        self.declare_parameter("lead_s", -1.0, _float("s, the first-order lead (-1: from the model)", -1.0, 0.2))
-        self.declare_parameter("lead2_s2", -1.0, _float("s^2, the second-order lead (-1: from the model)", -1.0, 0.01))
-        self.declare_parameter("diagnostics_period", 1.0, _float("s between /diagnostics messages", 0.1, 60.0))
-        value = lambda name: self.get_parameter(name).value      # noqa: E731
-        config = VorConfig(control_period_s=value("control_period_s"),
-                           lead_s=None if value("lead_s") < 0.0 else value("lead_s"),
-                           lead2_s2=None if value("lead2_s2") < 0.0 else value("lead2_s2"))
+        p = lambda *args, **kw: declare(self, *args, **kw)      # noqa: E731
+        enabled = p("enabled", True, "Run the reflex (at run time; it restarts at the eye's orientation).")
+        p("calibration_s", 0.5, "s of head gyro at rest for its bias; fixed at start.", (0.01, 60.0), read_only=True)
+        period = p("control_period_s", 0.005, "s between commands; fixed at start.", (0.0005, 0.05), read_only=True)
+        lead = p("lead_s", -1.0, "s, the first-order lead (-1: from the model); fixed at start.", (-1.0, 0.2),
+                 read_only=True)
+        lead2 = p("lead2_s2", -1.0, "s^2, the second-order lead (-1: from the model); fixed at start.",
+                  (-1.0, 0.01), read_only=True)
+        diagnostics_period = p("diagnostics_period", 1.0, "s between /diagnostics messages; fixed at start.",
+                               (0.1, 60.0), read_only=True)
+        config = VorConfig(control_period_s=period, lead_s=None if lead < 0.0 else lead,
+                           lead2_s2=None if lead2 < 0.0 else lead2)
         self.stabilizer = GazeStabilizer(PlantModels(load_description(with_camera=False)), config)
-        self.enabled = bool(value("enabled"))
+        self.enabled = bool(enabled)
         self.rejected = {"imu_non_finite": 0, "imu_time_backwards": 0, "orientation_invalid": 0,
                          "start_outside_workspace": 0}
         self._calibration: list[np.ndarray] = []
@@ -83,7 +81,7 @@ class GazeStabilizerNode(Node):
         self.create_subscription(Imu, "head/imu", self._on_head_imu, IMU_QOS)
         self.create_subscription(QuaternionStamped, "eye/orientation", self._on_orientation, 10)
         self.add_on_set_parameters_callback(self._on_parameters)
-        self.create_timer(value("diagnostics_period"), self._publish_diagnostics)
+        self.create_timer(diagnostics_period, self._publish_diagnostics)
 
     def _on_parameters(self, parameters) -> SetParametersResult:
         for parameter in parameters:

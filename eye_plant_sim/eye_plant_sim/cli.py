@@ -4,7 +4,7 @@ Subcommands (angles in degrees on the command line and in ``..._deg`` keys; ``--
 exactly one JSON object on stdout):
 
 - ``equilibrium --gaze H V [--torsion T]``: inverse statics at the Listing's-law orientation for the
-  Fick gaze (H, V) plus torsion T; keys ``feasible``, ``reason``, ``motor_positions_rad``,
+  Fick gaze (H, V) plus torsion T; keys ``feasible``, ``reason``, ``spindle_rad``,
   ``tensions_n``, ``min_tension_n``, ``stiffness_eigenvalues_n_m_per_rad``.
 - ``step --axis horizontal|vertical --motor-step-deg A``: paper 003 Fig. 7 (agonist +A, antagonist
   −A, XM430s in the loop); keys ``rise_time_ms`` (10–90 %), ``overshoot_pct``, ``final_deg``.
@@ -35,7 +35,6 @@ exactly one JSON object on stdout):
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -43,6 +42,7 @@ import time
 
 import numpy as np
 
+from eye_description.cli_output import print_error, print_result
 from eye_description.description import PULLEY_MODELS, load_description, with_pulleys
 
 from . import so3
@@ -169,12 +169,12 @@ def cmd_bench(args) -> dict:
     description = load_description(with_camera=False)
     model = EyeModel.from_description(description, path="wrapped")
     rest = solve_equilibrium(model, np.eye(3))
-    goal = solve_equilibrium(model, orientation_from_angles(math.radians(20), math.radians(10))).motor_positions_rad
+    goal = solve_equilibrium(model, orientation_from_angles(math.radians(20), math.radians(10))).spindle_rad
     stepper = SingleEyeStepper(model)
     dt = 1e-3
     rng = np.random.default_rng(0)
     batch = args.batch_size
-    motors = rest.motor_positions_rad + 0.05 * rng.normal(size=(batch, 6))
+    motors = rest.spindle_rad + 0.05 * rng.normal(size=(batch, 6))
     factors, throughputs = [], []
     for _ in range(args.repeats):
         rotation, omega = rest.rotation.copy(), np.zeros(3)
@@ -182,7 +182,7 @@ def cmd_bench(args) -> dict:
         # As plant_sim runs it: 5 physics steps per 200 Hz tick with the latest motor command held;
         # the command alternates between two gazes every 200 ms, so the eye keeps moving.
         for index in range(0, args.steps, 5):
-            command = goal if index % 400 < 200 else rest.motor_positions_rad
+            command = goal if index % 400 < 200 else rest.spindle_rad
             rotation, omega = stepper.advance(rotation, omega, command, dt, 5)
         factors.append(args.steps * dt / (time.perf_counter() - start))
         rotations = np.broadcast_to(rest.rotation, (batch, 3, 3)).copy()
@@ -196,13 +196,6 @@ def cmd_bench(args) -> dict:
             "single_eye_step_us": 1e3 / max(factors), "batch_size": batch, "batch_steps": args.batch_steps,
             "steps": args.steps, "repeats": args.repeats, "physics_rate_hz": 1.0 / dt, "cable_path": "wrapped",
             "integrator": "rkmk4", "cpu_count": os.cpu_count(), "load_average_1min": os.getloadavg()[0]}
-
-
-def _print_human(result: dict) -> None:
-    for key, value in result.items():
-        if isinstance(value, list) and len(value) > 12:
-            continue
-        print(f"{key}: {value}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -276,15 +269,9 @@ def main(argv=None) -> int:
     try:
         result = args.function(args)
     except (ValueError, RuntimeError) as error:
-        if args.json:
-            print(json.dumps({"error": str(error)}))
-        else:
-            print(f"eye-sim: {error}", file=sys.stderr)
+        print_error("eye-sim", error, args.json)
         return 2
-    if args.json:
-        print(json.dumps(result))
-    else:
-        _print_human(result)
+    print_result(result, args.json, max_list_length=12)
     return 0
 
 

@@ -27,8 +27,8 @@ equilibrium (ω̄ = 0) eqs 18, 23–24 give ``η̇ = δω`` for each body, which
 to :mod:`eye_plant_sim.dynamics` exactly (a test holds :func:`coupled_step` with a fixed head to
 :func:`~eye_plant_sim.dynamics.step`). The plant's default path does not use this module at all.
 
-:func:`coupled_step` is RKMK4 on SO(3)×SO(3) (each body's stages at ``R exp(θ^)`` with
-``θ̇ = J_r(θ)⁻¹ ω``, as :func:`eye_plant_sim.dynamics.step`). :class:`HeadedPlant` adds the six
+:func:`coupled_step` is RKMK4 on SO(3)×SO(3) (:func:`eye_plant_sim.so3.rkmk4_step` on both bodies at
+once, as :func:`eye_plant_sim.dynamics.step` on one). :class:`HeadedPlant` adds the six
 XM430s (:class:`~eye_plant_sim.motor.MotorBank`, loaded by the tensions, as
 :class:`~eye_plant_sim.experiments.CoupledPlant`). The experiments of paper 001 Figs 5–7 are
 :func:`head_step_response` and :func:`eye_step_head_motion`.
@@ -48,7 +48,8 @@ from . import so3
 from .dynamics import EyeModel, SingleEyeStepper, _exp_floats, _jr_inverse_floats
 from .linearize import LinearModel, torque_jacobians
 from .motor import MotorBank, OperatingMode
-from .statics import Equilibrium, orientation_from_angles, solve_equilibrium
+from .equilibrium import StaticEquilibrium
+from .statics import orientation_from_angles, solve_equilibrium
 
 #: Paper 001 Fig. 7: "the head ... actually moves around 0.0007 degrees" when only the eye is driven.
 THESIS_HEAD_MOTION_FROM_EYE_DEG = 0.0007
@@ -129,16 +130,16 @@ class EyeHeadModel:
     eye: EyeModel
     head: HeadModel | None = None
 
-    def internal_torque(self, eye_in_head: np.ndarray, relative_omega: np.ndarray, motor_rad: np.ndarray):
+    def internal_torque(self, eye_in_head: np.ndarray, relative_omega: np.ndarray, spindle_rad: np.ndarray):
         """``τ_int`` (eye frame, N·m) the head exerts on the eye through cables and rollers, and the tensions."""
-        cable, tension = self.eye.cable_torque(eye_in_head, motor_rad)
+        cable, tension = self.eye.cable_torque(eye_in_head, spindle_rad)
         return cable + self.eye.passive_torque(eye_in_head, relative_omega), tension
 
-    def accelerations(self, eye_world, head_world, eye_omega, head_omega, motor_rad, head_torque=None):
+    def accelerations(self, eye_world, head_world, eye_omega, head_omega, spindle_rad, head_torque=None):
         """``(ω̇ₑ, ω̇ₕ, tensions)`` (paper 001 eqs 5–6); ``head_torque`` is the applied torque, head frame."""
         eye_in_head = head_world.T @ eye_world
         relative = eye_omega - eye_in_head.T @ head_omega
-        internal, tension = self.internal_torque(eye_in_head, relative, motor_rad)
+        internal, tension = self.internal_torque(eye_in_head, relative, spindle_rad)
         eye = self.eye
         eye_acceleration = eye.inertia_inverse @ (internal - so3.cross(eye_omega, eye.inertia @ eye_omega))
         if self.head is None:
@@ -157,49 +158,32 @@ class EyeHeadModel:
             momentum = momentum + state.head_world @ (self.head.inertia @ state.head_omega)
         return momentum
 
-    def energy(self, state: EyeHeadState, motor_rad: np.ndarray) -> float:
+    def energy(self, state: EyeHeadState, spindle_rad: np.ndarray) -> float:
         """Kinetic energy of both bodies plus the cables' and the neck's elastic energy (J)."""
         energy = float(self.eye.kinetic_energy(state.eye_omega)
-                       + self.eye.potential_energy(state.eye_in_head, motor_rad))
+                       + self.eye.potential_energy(state.eye_in_head, spindle_rad))
         if self.head is not None:
             energy += 0.5 * float(state.head_omega @ self.head.inertia @ state.head_omega)
             energy += self.head.potential_energy(state.head_world)
         return energy
 
 
-def coupled_step(model: EyeHeadModel, state: EyeHeadState, motor_rad: np.ndarray, dt_s: float,
+def coupled_step(model: EyeHeadModel, state: EyeHeadState, spindle_rad: np.ndarray, dt_s: float,
                  head_torque: np.ndarray | None = None) -> tuple[EyeHeadState, np.ndarray]:
-    """One RKMK4 step of both bodies, motors and applied head torque held; ``(new state, tensions at the start)``."""
-    half = 0.5 * dt_s
-    re, rh, we, wh = state.eye_world, state.head_world, state.eye_omega, state.head_omega
-    free_head = model.head is not None
-    jr = so3.right_jacobian_inverse_apply
+    """One RKMK4 step of both bodies, motors and applied head torque held; ``(new state, tensions at the start)``.
 
-    def accelerations(te, th, oe, oh):
-        stage_head = rh @ so3.exp(th) if free_head else rh
-        return model.accelerations(re @ so3.exp(te), stage_head, oe, oh, motor_rad, head_torque)[:2]
+    :func:`eye_plant_sim.so3.rkmk4_step` on the pair: the rotations ``[ᵂRₑ, ᵂRₕ]`` (2, 3, 3) with the
+    velocities ``[ωₑ, ωₕ]`` (2, 3) as the state. A fixed head has ``ωₕ = ω̇ₕ = 0``, so each stage
+    multiplies ``ᵂRₕ`` by the exact identity and it stays where it is.
+    """
+    def rates(rotations, omegas):
+        eye_acc, head_acc, tension = model.accelerations(rotations[0], rotations[1], omegas[0], omegas[1],
+                                                         spindle_rad, head_torque)
+        return omegas, np.stack([eye_acc, head_acc]), tension
 
-    ae1, ah1, tension = model.accelerations(re, rh, we, wh, motor_rad, head_torque)
-    oe2, oh2 = we + half * ae1, wh + half * ah1
-    te2, th2 = half * we, half * wh
-    ke2, kh2 = jr(te2, oe2), jr(th2, oh2)
-    ae2, ah2 = accelerations(te2, th2, oe2, oh2)
-    oe3, oh3 = we + half * ae2, wh + half * ah2
-    te3, th3 = half * ke2, half * kh2
-    ke3, kh3 = jr(te3, oe3), jr(th3, oh3)
-    ae3, ah3 = accelerations(te3, th3, oe3, oh3)
-    oe4, oh4 = we + dt_s * ae3, wh + dt_s * ah3
-    te4, th4 = dt_s * ke3, dt_s * kh3
-    ke4, kh4 = jr(te4, oe4), jr(th4, oh4)
-    ae4, ah4 = accelerations(te4, th4, oe4, oh4)
-    sixth = dt_s / 6.0
-    eye_world = re @ so3.exp(sixth * (we + 2.0 * ke2 + 2.0 * ke3 + ke4))
-    eye_omega = we + sixth * (ae1 + 2.0 * ae2 + 2.0 * ae3 + ae4)
-    if not free_head:
-        return EyeHeadState(eye_world, rh, eye_omega, wh), tension
-    head_world = rh @ so3.exp(sixth * (wh + 2.0 * kh2 + 2.0 * kh3 + kh4))
-    head_omega = wh + sixth * (ah1 + 2.0 * ah2 + 2.0 * ah3 + ah4)
-    return EyeHeadState(eye_world, head_world, eye_omega, head_omega), tension
+    rotations, omegas, tension = so3.rkmk4_step(np.stack([state.eye_world, state.head_world]),
+                                                np.stack([state.eye_omega, state.head_omega]), rates, dt_s)
+    return EyeHeadState(rotations[0], rotations[1], omegas[0], omegas[1]), tension
 
 
 def _log_floats(m) -> tuple[float, float, float]:
@@ -237,11 +221,11 @@ class CoupledStepper:
             self._k = head.neck_stiffness.tolist()
             self._dn = head.neck_damping_n_m_s
 
-    def step(self, state: EyeHeadState, motor_rad, dt_s: float, head_torque=None) -> EyeHeadState:
-        """One step from ``state``, spindles at ``motor_rad`` and the applied head torque held."""
+    def step(self, state: EyeHeadState, spindle_rad, dt_s: float, head_torque=None) -> EyeHeadState:
+        """One step from ``state``, spindles at ``spindle_rad`` and the applied head torque held."""
         if self._fallback:
-            return coupled_step(self.model, state, np.asarray(motor_rad, dtype=float), dt_s, head_torque)[0]
-        offset = self._eye._offset(motor_rad)
+            return coupled_step(self.model, state, np.asarray(spindle_rad, dtype=float), dt_s, head_torque)[0]
+        offset = self._eye._offset(spindle_rad)
         torque = (0.0, 0.0, 0.0) if head_torque is None else tuple(float(v) for v in head_torque)
         re, rh = state.eye_world, state.head_world
         we, wh = state.eye_omega.tolist(), state.head_omega.tolist()
@@ -335,7 +319,7 @@ def _rk_sum(h6, k1, k2, k3, k4):
 COUPLED_STATES = tuple(f"{name}_{axis}" for name in ("eta_e", "eta_h", "domega_e", "domega_h") for axis in "xyz")
 
 
-def linearize_coupled(model: EyeHeadModel, equilibrium: Equilibrium) -> LinearModel:
+def linearize_coupled(model: EyeHeadModel, equilibrium: StaticEquilibrium) -> LinearModel:
     """``ξ̇ = A ξ + B [δu, δτₕ]`` about the eye's ``equilibrium`` with the head at its neck's rest.
 
     ``ξ = [ηₑ, ηₕ, δωₑ, δωₕ]`` (paper 001 eq. 21), ``ᵂRₑ = R̄ exp(ηₑ^)``, ``ᵂRₕ = exp(ηₕ^)``; at the
@@ -376,10 +360,10 @@ def linearize_coupled(model: EyeHeadModel, equilibrium: Equilibrium) -> LinearMo
     tension_input = np.hstack([d_t_d_u, np.zeros((n, 3))])
     inputs = tuple(f"u_{m}" for m in eye.muscles) + ("tau_head_x", "tau_head_y", "tau_head_z")
     return LinearModel(a, b, tension_state, tension_input, COUPLED_STATES, inputs, r_bar, tensions,
-                       equilibrium.motor_positions_rad)
+                       equilibrium.spindle_rad)
 
 
-def coupled_local_dynamics(model: EyeHeadModel, equilibrium: Equilibrium, xi: np.ndarray,
+def coupled_local_dynamics(model: EyeHeadModel, equilibrium: StaticEquilibrium, xi: np.ndarray,
                            delta_input: np.ndarray) -> np.ndarray:
     """The nonlinear model in the local coordinates of :func:`linearize_coupled` (what it differentiates):
     ``ξ̇ = [J_r(ηₑ)⁻¹ ωₑ, J_r(ηₕ)⁻¹ ωₕ, ω̇ₑ, ω̇ₕ]``; tests compare the two by finite differences."""
@@ -389,7 +373,7 @@ def coupled_local_dynamics(model: EyeHeadModel, equilibrium: Equilibrium, xi: np
     head_world = so3.exp(xi[3:6])
     eye_omega, head_omega = xi[6:9], xi[9:12]
     eye_acceleration, head_acceleration, _ = model.accelerations(
-        eye_world, head_world, eye_omega, head_omega, equilibrium.motor_positions_rad + delta_input[:n],
+        eye_world, head_world, eye_omega, head_omega, equilibrium.spindle_rad + delta_input[:n],
         delta_input[n:])
     return np.concatenate([so3.right_jacobian_inverse_apply(xi[0:3], eye_omega),
                            so3.right_jacobian_inverse_apply(xi[3:6], head_omega),
@@ -501,13 +485,13 @@ def eye_step(eye: EyeModel, motor: MotorSpec | None, angle_deg: float, duration_
     goal = solve_equilibrium(eye, orientation_from_angles(math.radians(angle_deg), 0.0))
     if not (start.feasible and goal.feasible):
         raise RuntimeError(f"no no-slack equilibrium for the eye step: {start.reason or goal.reason}")
-    plant = HeadedPlant(EyeHeadModel(eye, None), EyeHeadState.at_rest(start.rotation), start.motor_positions_rad,
+    plant = HeadedPlant(EyeHeadModel(eye, None), EyeHeadState.at_rest(start.rotation), start.spindle_rad,
                         motor)
     steps = int(round(duration_s / dt_s))
     rotations = np.empty((steps + 1, 3, 3))
     rotations[0] = plant.state.eye_in_head
     for index in range(1, steps + 1):
-        plant.step(dt_s, goal.motor_positions_rad)
+        plant.step(dt_s, goal.spindle_rad)
         rotations[index] = plant.state.eye_in_head
     return np.arange(steps + 1) * dt_s, np.degrees(_yaw(rotations))
 
@@ -523,13 +507,13 @@ def head_step_response(eye: EyeModel, head: HeadModel, motor: MotorSpec | None, 
     (:func:`eye_step`) for the settling ratio.
     """
     rest = solve_equilibrium(eye, np.eye(3))
-    plant = HeadedPlant(EyeHeadModel(eye, head), EyeHeadState.at_rest(rest.rotation), rest.motor_positions_rad, motor)
+    plant = HeadedPlant(EyeHeadModel(eye, head), EyeHeadState.at_rest(rest.rotation), rest.spindle_rad, motor)
     torque = np.array([0.0, 0.0, head.neck_stiffness[2, 2] * math.radians(angle_deg)])
     steps = int(round(duration_s / dt_s))
     head_world, eye_world = np.empty((steps + 1, 3, 3)), np.empty((steps + 1, 3, 3))
     head_world[0], eye_world[0] = plant.state.head_world, plant.state.eye_world
     for index in range(1, steps + 1):
-        plant.step(dt_s, rest.motor_positions_rad, torque)
+        plant.step(dt_s, rest.spindle_rad, torque)
         head_world[index], eye_world[index] = plant.state.head_world, plant.state.eye_world
     time_s = np.arange(steps + 1) * dt_s
     head_deg, eye_deg = np.degrees(_yaw(head_world)), np.degrees(_yaw(eye_world))
@@ -569,12 +553,12 @@ def eye_step_head_motion(eye: EyeModel, head: HeadModel, motor: MotorSpec | None
     ~0.45 s), the head turns back by ``(Iₑ_zz / Iₕ_zz) ×`` the eye's rotation."""
     start = solve_equilibrium(eye, np.eye(3))
     goal = solve_equilibrium(eye, orientation_from_angles(math.radians(angle_deg), 0.0))
-    plant = HeadedPlant(EyeHeadModel(eye, head), EyeHeadState.at_rest(start.rotation), start.motor_positions_rad, motor)
+    plant = HeadedPlant(EyeHeadModel(eye, head), EyeHeadState.at_rest(start.rotation), start.spindle_rad, motor)
     steps = int(round(duration_s / dt_s))
     head_world, eye_in_head = np.empty((steps + 1, 3, 3)), np.empty((steps + 1, 3, 3))
     head_world[0], eye_in_head[0] = plant.state.head_world, plant.state.eye_in_head
     for index in range(1, steps + 1):
-        plant.step(dt_s, goal.motor_positions_rad)
+        plant.step(dt_s, goal.spindle_rad)
         head_world[index], eye_in_head[index] = plant.state.head_world, plant.state.eye_in_head
     eye_deg, head_deg = np.degrees(_yaw(eye_in_head)), np.degrees(_yaw(head_world))
     step_deg = float(eye_deg[-1] - eye_deg[0])

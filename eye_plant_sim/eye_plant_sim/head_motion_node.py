@@ -21,7 +21,6 @@ from __future__ import annotations
 import math
 
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -31,6 +30,7 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 from eye_description.frames import HEAD_FRAME
 from eye_description.head import load_head
 from eye_description.node_main import spin_node
+from eye_description.parameters import declare
 
 from .head import HeadModel
 from .head_motion import PROFILES, HeadTorqueProfile, torque_for_amplitude
@@ -39,31 +39,24 @@ from .head_publisher import HEAD_TORQUE_TOPIC
 AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 
 
-def _float(description: str, low: float, high: float) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description, read_only=True,
-                               floating_point_range=[FloatingPointRange(from_value=low, to_value=high)])
-
-
 class HeadMotionNode(Node):
     """Publishes the profile's head torque (module doc)."""
 
     def __init__(self):
         super().__init__("head_motion")
-        self.declare_parameter("profile", "sine", ParameterDescriptor(
-            description=f"one of {PROFILES}", read_only=True))
-        self.declare_parameter("amplitude_deg", 5.0, _float("deg of head swing (sine) or step; 0: amplitude_n_m",
-                                                           0.0, 30.0))
-        self.declare_parameter("amplitude_n_m", 0.0, _float("N*m, when amplitude_deg is 0", -100.0, 100.0))
-        self.declare_parameter("frequency_hz", 1.0, _float("Hz of the sinusoid", 0.01, 100.0))
-        self.declare_parameter("start_s", 0.0, _float("s: no torque before", 0.0, 1e6))
-        self.declare_parameter("axis", "z", ParameterDescriptor(description="head axis: x, y or z", read_only=True))
-        self.declare_parameter("lockstep", False, ParameterDescriptor(
-            description="one torque per plant tick, stamped with the tick's start (head_torque_gate)", read_only=True))
-        self.declare_parameter("rate_hz", 200.0, _float("Hz of publication without lockstep", 1.0, 2000.0))
-        self.declare_parameter("tick_s", 0.005, _float("s, the plant's tick (lockstep)", 1e-4, 1.0))
-        self.declare_parameter("ahead_s", 0.05, _float("s of torques sent ahead of /clock (lockstep)", 0.0, 1.0))
-        self.declare_parameter("plant_node", "plant_sim", ParameterDescriptor(
-            description="lockstep: the node whose head/torque subscription the first torques wait for", read_only=True))
+        p = lambda name, default, text, value_range=None: declare(self, name, default, text + "; fixed at start.",
+                                                                  value_range, read_only=True)   # noqa: E731
+        p("profile", "sine", f"The torque's profile, one of {list(PROFILES)}")
+        p("amplitude_deg", 5.0, "deg of head swing (sine) or step; 0: amplitude_n_m", (0.0, 30.0))
+        p("amplitude_n_m", 0.0, "N*m, when amplitude_deg is 0", (-100.0, 100.0))
+        p("frequency_hz", 1.0, "Hz of the sinusoid", (0.01, 100.0))
+        p("start_s", 0.0, "s: no torque before", (0.0, 1e6))
+        p("axis", "z", "The head axis: x, y or z")
+        p("lockstep", False, "One torque per plant tick, stamped with the tick's start (head_torque_gate)")
+        p("rate_hz", 200.0, "Hz of publication without lockstep", (1.0, 2000.0))
+        p("tick_s", 0.005, "s, the plant's tick (lockstep)", (1e-4, 1.0))
+        p("ahead_s", 0.05, "s of torques sent ahead of /clock (lockstep)", (0.0, 1.0))
+        p("plant_node", "plant_sim", "Lockstep: the node whose head/torque subscription the first torques wait for")
         value = lambda name: self.get_parameter(name).value      # noqa: E731
         kind, axis = value("profile"), value("axis")
         if axis not in AXES:

@@ -31,7 +31,7 @@ def saccade(eye):
     rest = solve_equilibrium(eye, np.eye(3))
     goal = solve_equilibrium(eye, orientation_from_angles(math.radians(20.0), math.radians(5.0)))
     assert rest.feasible and goal.feasible
-    return rest, goal.motor_positions_rad
+    return rest, goal.spindle_rad
 
 
 def central_difference(function, x0, step=1e-6):
@@ -127,7 +127,7 @@ def test_coupled_linearization_matches_central_differences(eye, head, angles_deg
     assert np.abs(linear.A - a_fd).max() <= 1e-5 * np.abs(a_fd).max()
     assert np.abs(linear.B - b_fd).max() <= 1e-5 * np.abs(b_fd).max()
     tension = lambda xi: eye.tensions((so3.exp(xi[3:6]).T @ equilibrium.rotation @ so3.exp(xi[0:3])),
-                                      equilibrium.motor_positions_rad)
+                                      equilibrium.spindle_rad)
     ts_fd = central_difference(tension, np.zeros(12))
     assert np.abs(linear.tension_state - ts_fd).max() <= 1e-5 * np.abs(ts_fd).max()
     assert np.abs(coupled_local_dynamics(model, equilibrium, np.zeros(12), np.zeros(n_in))).max() < 1e-9

@@ -104,7 +104,7 @@ def head_model():
 
 def _drive(simulation, ticks, steps_per_tick=5, torque=(0.0, 0.0, 4.0)):
     """A motor ramp reported every tick and a head torque from t = 0; ``ticks`` advances."""
-    rest = simulation.motor_rad.copy()
+    rest = simulation.spindle_rad.copy()
     velocity = np.array([3.0, -3.0, 0.0, 0.0, 0.0, 0.0])
     if simulation.moving_head is not None:
         assert simulation.moving_head.apply_head_torque(torque, 0.0) is None

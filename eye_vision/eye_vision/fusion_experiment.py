@@ -119,9 +119,9 @@ def fusion_experiment(duration_s: float = 4.0, targets_deg=DEFAULT_TARGETS_DEG, 
         equilibrium = solve_equilibrium(eye, orientation_from_angles(math.radians(horizontal), math.radians(vertical)))
         if not equilibrium.feasible:
             raise RuntimeError(f"no no-slack equilibrium for the target ({horizontal}, {vertical}) deg")
-        goals.append(equilibrium.motor_positions_rad)
+        goals.append(equilibrium.spindle_rad)
     start = solve_equilibrium(eye, np.eye(3))
-    robot = ServoedMovingHead(eye, description.motor, start.rotation, start.motor_positions_rad, head, robot_imu, seed)
+    robot = ServoedMovingHead(eye, description.motor, start.rotation, start.spindle_rad, head, robot_imu, seed)
     moving = robot.moving
     camera, panel = load_camera_and_panel()
     eye_camera = EyeCamera(camera, panel, noise_sigma=5.0, blur_px=1.0, seed=seed)
@@ -137,7 +137,7 @@ def fusion_experiment(duration_s: float = 4.0, targets_deg=DEFAULT_TARGETS_DEG, 
     speed = np.empty(steps + 1)
     truth[0], speed[0] = moving.state.eye_in_head, 0.0
     vision = []   # (arrival_s, stamp_s, rotation or None)
-    goal = start.motor_positions_rad
+    goal = start.spindle_rad
     for index in range(steps + 1):
         now = times[index]
         if now >= next_frame_s - 1e-9:

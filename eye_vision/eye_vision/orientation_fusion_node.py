@@ -36,7 +36,6 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseWithCovarianceStamped, QuaternionStamped
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
@@ -46,6 +45,7 @@ from sensor_msgs.msg import Imu
 from eye_description.frames import HEAD_FRAME
 from eye_description.head import load_head
 from eye_description.node_main import spin_node
+from eye_description.parameters import declare
 from eye_description.rate_monitor import OK, WARN
 from eye_plant_sim import so3
 
@@ -55,11 +55,6 @@ from .fusion import DEFAULT_VISION_SIGMA_RAD, FusionNoise, OrientationFilter
 #: was descheduled): reliable, and a second of them kept.
 IMU_QOS = QoSProfile(depth=400, reliability=ReliabilityPolicy.RELIABLE)
 UNIT_TOLERANCE = 1e-3
-
-
-def _float_parameter(description: str, low: float, high: float, read_only: bool = False) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description, read_only=read_only,
-                               floating_point_range=[FloatingPointRange(from_value=low, to_value=high)])
 
 
 def _stamp_s(header) -> float:
@@ -84,21 +79,16 @@ class OrientationFusionNode(Node):
 
     def __init__(self):
         super().__init__("orientation_fusion")
-        self.declare_parameter("head_description_file", "", ParameterDescriptor(
-            description="head and IMU YAML (empty: eye_description's packaged head.yaml)", read_only=True))
-        self.declare_parameter("head_gyro", False, ParameterDescriptor(
-            description="the head is free: use head/imu for the head's motion (fixed at start)", read_only=True))
-        self.declare_parameter("vision_sigma", DEFAULT_VISION_SIGMA_RAD, _float_parameter(
-            "rad: 1-sigma per axis of one vision orientation", 1e-6, 0.1, read_only=True))
-        self.declare_parameter("history", 0.5, _float_parameter(
-            "s of inputs kept to apply delayed vision at its image time", 0.05, 5.0, read_only=True))
-        self.declare_parameter("diagnostics_period", 1.0, _float_parameter(
-            "s between /diagnostics messages", 0.1, 60.0, read_only=True))
-        spec = load_head(self.get_parameter("head_description_file").value or None).imu
-        self._head_gyro = bool(self.get_parameter("head_gyro").value)
-        noise = FusionNoise.from_imu_spec(spec, vision_sigma_rad=self.get_parameter("vision_sigma").value)
-        self.filter = OrientationFilter(noise, head_gyro=self._head_gyro,
-                                        history_s=self.get_parameter("history").value)
+        p = lambda name, default, text, value_range=None: declare(self, name, default, text + "; fixed at start.",
+                                                                  value_range, read_only=True)   # noqa: E731
+        spec = load_head(p("head_description_file", "", "Head and IMU YAML (empty: eye_description's "
+                           "packaged head.yaml)") or None).imu
+        self._head_gyro = bool(p("head_gyro", False, "The head is free: use head/imu for the head's motion"))
+        noise = FusionNoise.from_imu_spec(spec, vision_sigma_rad=p(
+            "vision_sigma", DEFAULT_VISION_SIGMA_RAD, "rad: 1-sigma per axis of one vision orientation", (1e-6, 0.1)))
+        self.filter = OrientationFilter(noise, head_gyro=self._head_gyro, history_s=p(
+            "history", 0.5, "s of inputs kept to apply delayed vision at its image time", (0.05, 5.0)))
+        diagnostics_period = p("diagnostics_period", 1.0, "s between /diagnostics messages", (0.1, 60.0))
         self.rejected = {"imu_non_finite": 0, "imu_non_unit_orientation": 0, "imu_time_backwards": 0,
                          "head_imu_non_finite": 0, "head_imu_non_unit_orientation": 0,
                          "vision_non_unit": 0, "waiting_for_head_imu": 0}
@@ -112,7 +102,7 @@ class OrientationFusionNode(Node):
         if self._head_gyro:
             self.create_subscription(Imu, "head/imu", self._on_head_imu, IMU_QOS)
         self.create_subscription(QuaternionStamped, "eye/vision/orientation", self._on_vision, 10)
-        self.create_timer(self.get_parameter("diagnostics_period").value, self._publish_diagnostics)
+        self.create_timer(diagnostics_period, self._publish_diagnostics)
 
     def _on_head_imu(self, message: Imu) -> None:
         problem = imu_problem(message)

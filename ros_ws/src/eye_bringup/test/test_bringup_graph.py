@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from importlib import metadata
 from pathlib import Path
 
@@ -21,7 +22,8 @@ from sensor_msgs.msg import JointState
 from eye_bringup import graph_cli
 from eye_bringup.bag import BagReader, BagWriter, make_qos
 from eye_bringup.graph import GraphError, GraphRunner, load_profile, parse_profile, resolve_executable, shipped_profiles
-from eye_bringup.launch_profile import launch_node_arguments
+from eye_bringup.launch_profile import (LAUNCH_ARGUMENTS, announced_defaults, launch_environment, launch_node_arguments,
+                                        launch_profile, robot_state_publisher_arguments)
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
 
@@ -116,13 +118,8 @@ def test_shipped_profiles_stop_the_driver_first_and_name_real_executables(name):
     # Respawned only where the bus (real motors, or the pty fake) outlives the driver.
     driver = profile.node("dynamixel_driver")
     assert driver.respawn == (driver.parameters.get("port", "fake") != "fake")
-    for spec in profile.nodes:
-        if spec.package == "eye_bringup":
-            assert spec.executable in declared("eye_bringup")
-    pending = [f"{s.package}/{s.executable}" for s in profile.nodes if s.executable not in declared(s.package)]
-    if pending:
-        pytest.skip(f"not declared yet by their packages (integration pending): {pending}")
-    for spec in profile.nodes:
+    for spec in profile.nodes:   # every package declares what the profile starts, and it is installed
+        assert spec.executable in declared(spec.package), f"{spec.package} does not declare {spec.executable}"
         resolve_executable(spec.package, spec.executable)
 
 
@@ -138,10 +135,73 @@ def test_launch_files_parse_and_mirror_a_shipped_profile(launch_file):
     assert profile_name in shipped_profiles()
     assert launch_file.name == f"eye_{profile_name}.launch.py"
     profile = load_profile(profile_name)
-    arguments = launch_node_arguments(profile)
+    variables = announced_defaults(profile)
+    arguments = launch_node_arguments(profile, variables)
     assert [(a["package"], a["executable"], a["name"]) for a in arguments] == \
         [(n.package, n.executable, n.name) for n in profile.nodes]
-    assert [a["parameters"][0] for a in arguments] == [profile.node_parameters(n) for n in profile.nodes]
+    for spec, started in zip(profile.nodes, arguments):
+        assert ("parameters" in started) == spec.ros_args
+        if spec.ros_args:
+            assert started["remappings"] == list(spec.remappings.items()) and started["respawn"] is False
+            assert "${" not in yaml.safe_dump(started["parameters"])
+            if not variables:
+                assert started["parameters"] == [profile.node_parameters(spec)]
+
+
+def test_every_shipped_profile_has_its_launch_file():
+    assert sorted(p.name for p in (PACKAGE_DIR / "launch").glob("*.launch.py")) == \
+        sorted(f"eye_{name}.launch.py" for name in shipped_profiles())
+
+
+def test_launch_arguments_set_the_port_the_clock_the_domain_and_parameters():
+    hardware = load_profile("hardware")
+    changed = launch_profile(hardware, {"port": "/dev/ttyUSB1", "set": "saccade_planner.max_tension_n=15.0 "
+                                                                        "recorder.storage=sqlite3"})
+    assert changed.node("dynamixel_driver").parameters["port"] == "/dev/ttyUSB1"
+    assert changed.node("saccade_planner").parameters["max_tension_n"] == 15.0
+    assert changed.node("recorder").parameters["storage"] == "sqlite3"
+    assert launch_profile(hardware, {name: "" for name in LAUNCH_ARGUMENTS}) == hardware  # empty: the profile's
+    sim = load_profile("sim")
+    assert sim.lockstep
+    real = launch_profile(sim, {"use_sim_time": "false"})
+    assert not real.lockstep and not any(real.node_parameters(n).get("use_sim_time") for n in real.nodes)
+    assert all(launch_profile(hardware, {"use_sim_time": "true"}).node_parameters(n)["use_sim_time"]
+               for n in hardware.nodes)
+    assert launch_environment(hardware, {"domain_id": "7"}, {"ROS_DOMAIN_ID": "3"})["ROS_DOMAIN_ID"] == "7"
+    assert launch_environment(hardware, {}, {"ROS_DOMAIN_ID": "3"})["ROS_DOMAIN_ID"] == "3"
+    assert launch_environment(hardware, {}, {})["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    for values, named in (({"port": "/dev/ttyUSB1"}, "no dynamixel_driver"), ({"use_sim_time": "maybe"}, "true or false"),
+                          ({"set": "recorder.storage"}, "NODE.PARAM=VALUE"), ({"set": "nobody.x=1"}, "no node named")):
+        with pytest.raises(GraphError, match=named):
+            launch_profile(hardware.select(exclude=["dynamixel_driver"]) if "port" in values else hardware, values)
+    with pytest.raises(GraphError, match="domain_id"):
+        launch_environment(hardware, {"domain_id": "seven"}, {})
+
+
+def test_sim_pty_launches_eye_bus_behind_a_link_the_driver_opens():
+    profile = load_profile("sim_pty")
+    variables = announced_defaults(profile)
+    assert list(variables) == ["bus_port"]
+    started = {a["name"]: a for a in launch_node_arguments(profile, {"bus_port": "/tmp/lab_bus"})}
+    bus = started["fake_bus"]
+    assert "parameters" not in bus and bus["arguments"][-2:] == ["--link", "/tmp/lab_bus"]
+    assert bus["arguments"][:2] == ["fake", "--pty"]
+    assert started["dynamixel_driver"]["parameters"][0]["port"] == "/tmp/lab_bus"
+    document = yaml.safe_load((PACKAGE_DIR / "eye_bringup" / "profiles" / "sim_pty.yaml").read_text())
+    del document["nodes"][0]["announce_option"]
+    with pytest.raises(GraphError, match="announce_option"):
+        announced_defaults(parse_profile(document))
+
+
+def test_robot_state_publisher_follows_the_plants_angles_with_the_generated_urdf():
+    from eye_description.robot_urdf import URDF_PATH
+
+    sim = robot_state_publisher_arguments(load_profile("sim"))
+    assert sim["remappings"] == [("joint_states", "eye/angles")] and sim["parameters"][0]["use_sim_time"] is True
+    assert sim["parameters"][0]["robot_description"] == URDF_PATH.read_text()
+    twin = robot_state_publisher_arguments(load_profile("hardware"))
+    assert twin["remappings"] == [("joint_states", "eye/twin/angles")] and twin["parameters"][0]["use_sim_time"] is False
+    assert robot_state_publisher_arguments(load_profile("hardware").select(exclude=["plant_twin"])) is None
 
 
 def write_source_bag(path: Path, count: int = 100) -> None:
@@ -273,3 +333,67 @@ def test_cli_stops_the_graph_on_sigint_with_exit_code_zero(tmp_path, wait_for, r
     assert "playing " in text and "[player] " in text
     with BagReader(tmp_path / "copy") as bag:
         assert bag.topics["/eye/motor_states"].count > 0
+
+
+def test_respawn_follows_a_crash_never_a_clean_exit_and_gives_up_after_n_a_minute(tmp_path, monkeypatch):
+    from eye_bringup.graph import respawn_decision
+
+    assert respawn_decision("driver", 0, [], 100.0, 3) == (False, "driver exited cleanly (code 0): not respawned")
+    assert respawn_decision("driver", -signal.SIGKILL, [], 100.0, 3)[0]
+    assert respawn_decision("driver", 1, [50.0, 60.0], 100.0, 3)[0]
+    again, why = respawn_decision("driver", 1, [50.0, 60.0, 70.0], 100.0, 3)
+    assert not again and why.startswith("GIVING UP on driver: it crashed (code 1) after 3 respawns within 60 s")
+    assert respawn_decision("driver", 1, [10.0, 60.0, 70.0], 100.0, 3)[0]  # the first one is a minute old
+
+    # Two programs that end at once, installed the way ros2 run finds them (AMENT_PREFIX_PATH/lib/<package>):
+    # one exits 0, the other 1.
+    programs = tmp_path / "lib" / "respawn_test"
+    programs.mkdir(parents=True)
+    for executable, code in (("exits_cleanly", 0), ("crashes", 1)):
+        (programs / executable).write_text(f"#!/bin/sh\nexit {code}\n")
+        (programs / executable).chmod(0o755)
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(tmp_path))
+
+    def program(name, executable):
+        return {"name": name, "package": "respawn_test", "executable": executable, "ros_args": False,
+                "respawn": True, "respawn_delay_s": 0.0, "respawn_max_per_minute": 2}
+
+    profile = parse_profile({"profile": "respawn", "nodes": [program("clean", "exits_cleanly"),
+                                                             program("crashing", "crashes")]})
+    sink = Lines()
+    runner = GraphRunner(profile, sink=sink)
+    runner.start()
+    try:
+        deadline = time.monotonic() + 60
+        while runner.running and time.monotonic() < deadline:
+            runner.poll()
+            time.sleep(0.02)
+    finally:
+        outcomes = runner.stop()
+    assert outcomes["clean"].restarts == 0 and not outcomes["clean"].gave_up
+    assert outcomes["crashing"].restarts == 2 and outcomes["crashing"].crashes == [1, 1, 1]
+    assert outcomes["crashing"].gave_up
+    assert any("GIVING UP on crashing" in line for line in sink.lines)
+    assert "[eye-graph] clean exited (code 0); the other nodes keep running; clean exited cleanly (code 0): not " \
+           "respawned" in sink.lines
+
+
+def test_the_graph_runs_on_localhost_and_the_profile_domain_unless_told_otherwise(capsys):
+    from eye_bringup import graph_cli
+    from eye_bringup.graph import NetworkSpec
+
+    for name in shipped_profiles():
+        assert load_profile(name).network.discovery_range == "LOCALHOST", name
+    network = NetworkSpec(domain_id=17)
+    assert network.environment({}) == {"ROS_DOMAIN_ID": "17", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+                                       "ROS_STATIC_PEERS": ""}
+    assert network.environment({"ROS_DOMAIN_ID": "5"})["ROS_DOMAIN_ID"] == "5"
+    assert network.environment({"ROS_DOMAIN_ID": "5"}, domain_id=9)["ROS_DOMAIN_ID"] == "9"
+    with pytest.raises(GraphError, match="outside 0..232"):
+        network.environment({}, domain_id=300)
+    with pytest.raises(GraphError, match="discovery_range"):
+        parse_profile({"profile": "p", "nodes": [], "network": {"discovery_range": "EVERYWHERE"}})
+    assert graph_cli.main(["sim", "--dry-run", "--json", "--domain-id", "42", "--discovery-range", "SUBNET",
+                           "--static-peer", "10.0.0.2"]) == 0
+    assert json.loads(capsys.readouterr().out)["environment"] == {
+        "ROS_DOMAIN_ID": "42", "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "ROS_STATIC_PEERS": "10.0.0.2"}

@@ -10,6 +10,10 @@ clock_node: plant_sim
 frame_consumers:
   torsion_estimator: eye/vision/frame_done
 shutdown_order: [dynamixel_driver, gaze_stabilizer]
+# DDS: this machine only, as the sim profile.
+network:
+  domain_id: 0
+  discovery_range: LOCALHOST
 nodes:
   - name: recorder
     package: eye_bringup
