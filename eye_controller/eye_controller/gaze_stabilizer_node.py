@@ -27,7 +27,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # small dense algebra: BLAS
 import math
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import QuaternionStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -37,6 +37,7 @@ from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Imu, JointState
 
 from eye_description.description import load_description
+from eye_description.diagnostics import status
 from eye_description.frames import HEAD_FRAME, MUSCLES
 from eye_description.node_main import spin_node
 from eye_description.parameters import declare
@@ -146,16 +147,13 @@ class GazeStabilizerNode(Node):
                                                  "waiting for eye/orientation" if self._eye is None else
                                                  "disabled" if not self.enabled else "starting")
         level = OK if self._running and not counters.outside_workspace else WARN
-        status = DiagnosticStatus(name="eye_controller: gaze_stabilizer", hardware_id="head_imu", level=bytes([level]),
-                                  message=f"{state}; {counters.updates} updates, "
-                                          f"{counters.outside_workspace} outside the workspace")
         values = {"state": state, "updates": counters.updates, "outside_workspace": counters.outside_workspace,
                   "speed_limited": counters.speed_limited,
                   "head_gyro_bias_rad_s": np.round(self.stabilizer.head_bias, 6).tolist(),
                   "lead_s": self.stabilizer.lead_s, "lead2_s2": self.stabilizer.lead2_s2,
                   **{f"rejected.{k}": v for k, v in self.rejected.items()}}
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        array = DiagnosticArray(status=[status])
+        message = f"{state}; {counters.updates} updates, {counters.outside_workspace} outside the workspace"
+        array = DiagnosticArray(status=[status("eye_controller: gaze_stabilizer", "head_imu", level, message, values)])
         array.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_publisher.publish(array)
 

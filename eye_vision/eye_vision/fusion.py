@@ -49,7 +49,14 @@ counted. One stamped after the newest IMU sample waits until the IMU reaches it.
 
 Until the first vision orientation the filter has no orientation (:meth:`OrientationFilter.add_imu`
 returns None); it starts at that orientation with the vision covariance and each bias at the data
-sheet's zero-rate offset. No rclpy here; ``orientation_fusion_node`` is the ROS shell.
+sheet's zero-rate offset.
+
+**Without a gyro** (no IMU on the robot yet, or its driver stopped): :class:`GyroOrVision` wraps the
+filter and, while no gyro sample has come within ``imu_timeout_s`` of a vision orientation's stamp,
+gives that vision orientation itself as the estimate (at vision's rate and delay, with the vision
+covariance ``σ_v² I``), so a consumer of the fused orientation keeps an honest one. When the gyro comes
+back after such a gap, the filter restarts (nothing is integrated across the gap) and is fused again
+from the next vision orientation. No rclpy here; ``orientation_fusion_node`` is the ROS shell.
 """
 
 from __future__ import annotations
@@ -250,6 +257,11 @@ class OrientationFilter:
                 return self._estimate(entry)
         return None
 
+    def restart(self) -> None:
+        """Forget the history, the waiting vision and the last sample (the counters stay): the next vision
+        orientation starts the filter again."""
+        self._history, self._pending, self._last_sample = [], [], None
+
     # -- the filter ----------------------------------------------------------------------------------------
     def _drop(self, reason: str, text: str) -> str:
         self.counters.vision_dropped[reason] += 1
@@ -369,3 +381,80 @@ class OrientationFilter:
         relative = eye_rate - state.rotation.T @ (entry.head_gyro - state.head_bias) if self.head_gyro else eye_rate
         return FusedOrientation(entry.stamp_s, state.rotation, state.covariance[0:3, 0:3], state.eye_bias,
                                 state.gyro_errors, relative)
+
+
+#: Modes of :class:`GyroOrVision`: no estimate given yet, the filter's, vision's alone.
+STARTING, FUSED, VISION_ONLY = "starting", "fused", "vision_only"
+
+
+class GyroOrVision:
+    """The fused orientation while the gyro comes; the vision orientation itself while it does not (module doc).
+
+    The gyro counts as missing for a vision orientation when both its stamp is more than
+    ``imu_timeout_s`` after the newest gyro sample's, and it arrived more than ``imu_timeout_s`` after
+    that sample did (``arrival_s``, a monotonic clock; None: judged by the stamps alone). The arrival
+    keeps a backlog of gyro samples that are still coming (a node busy, a burst of a lockstep tick) from
+    passing for a missing gyro. Before any gyro sample both count from the first vision orientation (at
+    start the gyro's first samples may come after the first images; those images go to the filter).
+    Going vision-only restarts the filter, so no vision of before the gap waits in it; vision-only
+    estimates are never stamped before an estimate already given (one that would be is dropped and
+    counted, ``out_of_order``).
+    """
+
+    def __init__(self, fusion: OrientationFilter, imu_timeout_s: float = 0.1):
+        if imu_timeout_s <= 0.0:
+            raise ValueError(f"imu_timeout_s must be positive, got {imu_timeout_s}")
+        self.filter = fusion
+        self.imu_timeout_s = imu_timeout_s
+        self.mode = STARTING
+        self.vision_forwarded = 0
+        self.vision_out_of_order = 0
+        self.restarts = 0
+        self._newest_imu: tuple[float, float | None] | None = None    # (stamp, arrival) of the newest gyro sample
+        self._first_vision: tuple[float, float | None] | None = None
+        self._given_s = -math.inf
+
+    def add_imu(self, stamp_s: float, eye_gyro, head_gyro=None, arrival_s: float | None = None
+                ) -> FusedOrientation | None:
+        """:meth:`OrientationFilter.add_imu`, after a restart when the gyro's stamps jumped by more than the
+        timeout (nothing is integrated across the gap)."""
+        if self._newest_imu is not None and stamp_s - self._newest_imu[0] > self.imu_timeout_s:
+            self.filter.restart()
+            self.restarts += 1
+        estimate = self.filter.add_imu(stamp_s, eye_gyro, head_gyro)
+        self._newest_imu = (stamp_s, arrival_s)
+        if estimate is not None:
+            self.mode = FUSED
+            self._given_s = max(self._given_s, estimate.stamp_s)
+        return estimate
+
+    def gyro_missing(self, stamp_s: float, arrival_s: float | None = None) -> bool:
+        """Whether the gyro counts as missing for a vision orientation stamped ``stamp_s`` (class doc)."""
+        if self._first_vision is None:
+            self._first_vision = (stamp_s, arrival_s)
+        reference_s, reference_arrival = self._newest_imu or self._first_vision
+        late = arrival_s is None or reference_arrival is None or arrival_s - reference_arrival > self.imu_timeout_s
+        return stamp_s - reference_s > self.imu_timeout_s and late
+
+    def add_vision(self, stamp_s: float, rotation, arrival_s: float | None = None
+                   ) -> tuple[str | None, FusedOrientation | None]:
+        """``(why dropped or None, the vision-only estimate or None)``: the vision orientation goes to the
+        filter while the gyro comes; without a gyro it is the estimate itself, stamped with its image."""
+        if not self.gyro_missing(stamp_s, arrival_s):
+            return self.filter.add_vision(stamp_s, rotation), None
+        matrix = np.asarray(rotation, dtype=float).reshape(3, 3)
+        if not (math.isfinite(stamp_s) and np.all(np.isfinite(matrix))):
+            self.filter.counters.vision_dropped["non_finite"] += 1
+            return "non_finite: vision orientation with a non-finite value", None
+        if stamp_s <= self._given_s:
+            self.vision_out_of_order += 1
+            return (f"out_of_order: stamp {stamp_s:.6f} s is not after the last estimate given "
+                    f"({self._given_s:.6f} s)"), None
+        if self.mode != VISION_ONLY:
+            self.filter.restart()
+        self.mode = VISION_ONLY
+        self.vision_forwarded += 1
+        self._given_s = stamp_s
+        variance = self.filter.noise.vision_sigma_rad ** 2
+        return None, FusedOrientation(stamp_s, matrix, variance * np.eye(3), np.full(3, math.nan),
+                                      np.full((3, 3), math.nan), np.full(3, math.nan))

@@ -17,7 +17,12 @@ its noise model is the IMU data sheet of ``eye_description``'s ``head.yaml``):
   the eye frame in the head, its position the eye's centre at the head's origin (held there by the
   mechanics, covariance 0), its orientation covariance (rows/columns 3–5) about the head frame's
   x, y, z axes (REP-103's convention for PoseWithCovariance), rad²;
-- publishes ``/diagnostics``: samples, vision applied / outliers / resets / dropped by reason, IMU
+- without a gyro (no eye IMU sample, or with ``head_gyro`` no head IMU sample, within ``imu_timeout_s``
+  of a vision orientation; e.g. a robot whose IMU has no driver yet) publishes each vision orientation
+  itself on both topics, stamped with its image, the covariance the vision's ``σ_v² I``
+  (:class:`eye_vision.fusion.GyroOrVision`), and says so on ``/diagnostics`` (WARN, naming the missing
+  IMU topic); fused again once the gyro is back;
+- publishes ``/diagnostics``: the mode (fused or vision_only), samples, vision applied / outliers / resets / dropped by reason, IMU
   samples rejected by reason, the estimated gyro bias (rad/s), the orientation's 1-sigma (rad), and the
   latency: the processing time of a sample (wall clock, callback to publication) and the age of the
   published estimate (node clock at publication minus the IMU stamp), mean and max over the period.
@@ -34,7 +39,7 @@ import math
 import time
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped, QuaternionStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -42,6 +47,7 @@ from rclpy.time import Time
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Imu
 
+from eye_description.diagnostics import status
 from eye_description.frames import HEAD_FRAME
 from eye_description.head import load_head
 from eye_description.node_main import spin_node
@@ -49,7 +55,7 @@ from eye_description.parameters import declare
 from eye_description.rate_monitor import OK, WARN
 from eye_plant_sim import so3
 
-from .fusion import DEFAULT_VISION_SIGMA_RAD, FusionNoise, OrientationFilter
+from .fusion import DEFAULT_VISION_SIGMA_RAD, VISION_ONLY, FusedOrientation, FusionNoise, GyroOrVision, OrientationFilter
 
 #: IMU samples (and so the fused outputs) come in bursts (a lockstep tick's at once, or after the node
 #: was descheduled): reliable, and a second of them kept.
@@ -88,11 +94,18 @@ class OrientationFusionNode(Node):
             "vision_sigma", DEFAULT_VISION_SIGMA_RAD, "rad: 1-sigma per axis of one vision orientation", (1e-6, 0.1)))
         self.filter = OrientationFilter(noise, head_gyro=self._head_gyro, history_s=p(
             "history", 0.5, "s of inputs kept to apply delayed vision at its image time", (0.05, 5.0)))
+        self._imu_timeout_s = p("imu_timeout_s", 0.1, "s: the gyro counts as missing for a vision orientation "
+                                "stamped this long after its newest sample (then vision is published alone)",
+                                (0.005, 10.0))
+        self.fusion = GyroOrVision(self.filter, self._imu_timeout_s)
         diagnostics_period = p("diagnostics_period", 1.0, "s between /diagnostics messages", (0.1, 60.0))
         self.rejected = {"imu_non_finite": 0, "imu_non_unit_orientation": 0, "imu_time_backwards": 0,
                          "head_imu_non_finite": 0, "head_imu_non_unit_orientation": 0,
                          "vision_non_unit": 0, "waiting_for_head_imu": 0}
         self._head_rate: np.ndarray | None = None
+        self._head_stamp_s = self._head_arrival_s = -math.inf
+        self._eye_stamp_s = -math.inf      # the newest eye IMU sample received, s
+        self._vision_stamp_s = -math.inf   # the newest vision orientation received, s
         self._processing_s: list[float] = []
         self._age_s: list[float] = []
         self.orientation_publisher = self.create_publisher(QuaternionStamped, "eye/fused/orientation", IMU_QOS)
@@ -112,30 +125,38 @@ class OrientationFusionNode(Node):
             return
         rate = message.angular_velocity
         self._head_rate = np.array([rate.x, rate.y, rate.z])
+        self._head_stamp_s = _stamp_s(message.header)
+        self._head_arrival_s = time.monotonic()
 
     def _on_eye_imu(self, message: Imu) -> None:
-        began = time.perf_counter()
+        began = time.monotonic()
         problem = imu_problem(message)
         if problem is not None:
             self.rejected[f"imu_{problem}"] += 1
             self.get_logger().warn(f"rejected eye/imu sample: {problem}", throttle_duration_sec=1.0)
             return
-        if self._head_gyro and self._head_rate is None:
+        stamp_s = _stamp_s(message.header)
+        self._eye_stamp_s = max(self._eye_stamp_s, stamp_s)
+        # The head gyro is missing when its newest sample is older than the timeout, by stamp and by arrival.
+        if self._head_gyro and (stamp_s - self._head_stamp_s > self._imu_timeout_s
+                                and began - self._head_arrival_s > self._imu_timeout_s):
             self.rejected["waiting_for_head_imu"] += 1
             return
         rate = message.angular_velocity
         try:
-            estimate = self.filter.add_imu(_stamp_s(message.header), [rate.x, rate.y, rate.z], self._head_rate)
+            estimate = self.fusion.add_imu(stamp_s, [rate.x, rate.y, rate.z], self._head_rate, began)
         except ValueError as error:
             if "not after" in str(error):
                 self.rejected["imu_time_backwards"] += 1
             self.get_logger().warn(f"rejected eye/imu sample: {error}", throttle_duration_sec=1.0)
             return
-        if estimate is None:
-            return
+        if estimate is not None:
+            self._publish(estimate, message.header.stamp, began)
+
+    def _publish(self, estimate: FusedOrientation, stamp, began: float) -> None:
         q = so3.quaternion_xyzw(estimate.rotation).tolist()
         orientation = QuaternionStamped()
-        orientation.header.stamp, orientation.header.frame_id = message.header.stamp, HEAD_FRAME
+        orientation.header.stamp, orientation.header.frame_id = stamp, HEAD_FRAME
         o = orientation.quaternion
         o.x, o.y, o.z, o.w = q
         pose = PoseWithCovarianceStamped()
@@ -147,10 +168,11 @@ class OrientationFusionNode(Node):
         pose.pose.covariance = covariance.ravel().tolist()
         self.orientation_publisher.publish(orientation)
         self.pose_publisher.publish(pose)
-        self._processing_s.append(time.perf_counter() - began)
+        self._processing_s.append(time.monotonic() - began)
         self._age_s.append(self.get_clock().now().nanoseconds * 1e-9 - estimate.stamp_s)
 
     def _on_vision(self, message: QuaternionStamped) -> None:
+        began = time.monotonic()
         q = message.quaternion
         values = [q.x, q.y, q.z, q.w]
         norm = math.sqrt(sum(v * v for v in values))
@@ -159,14 +181,28 @@ class OrientationFusionNode(Node):
             self.get_logger().warn(f"dropped eye/vision/orientation: quaternion of norm {norm:.6f}",
                                    throttle_duration_sec=1.0)
             return
-        problem = self.filter.add_vision(_stamp_s(message.header), Rotation.from_quat(values).as_matrix())
+        stamp_s = _stamp_s(message.header)
+        self._vision_stamp_s = max(self._vision_stamp_s, stamp_s)
+        problem, alone = self.fusion.add_vision(stamp_s, Rotation.from_quat(values).as_matrix(), began)
         if problem is not None:
             self.get_logger().warn(f"dropped eye/vision/orientation: {problem}", throttle_duration_sec=1.0)
+        if alone is not None:
+            self._publish(alone, message.header.stamp, began)
+
+    def missing_imu(self) -> str | None:
+        """The IMU topic whose samples are missing while vision is published alone, or None when fused."""
+        if self.fusion.mode != VISION_ONLY:
+            return None
+        eye_recent = self._vision_stamp_s - self._eye_stamp_s <= self._imu_timeout_s
+        return "head/imu" if self._head_gyro and eye_recent else "eye/imu"
 
     def diagnostic_values(self) -> dict[str, str]:
         counters = self.filter.counters
         latest = self.filter.latest
-        values = {"samples": counters.imu_samples, "vision_applied": counters.vision_applied,
+        values = {"mode": self.fusion.mode, "missing_imu": self.missing_imu() or "",
+                  "vision_forwarded": self.fusion.vision_forwarded, "restarts": self.fusion.restarts,
+                  "vision_dropped.out_of_order": self.fusion.vision_out_of_order,
+                  "samples": counters.imu_samples, "vision_applied": counters.vision_applied,
                   "vision_outliers": counters.vision_outliers, "resets": counters.resets,
                   **{f"vision_dropped.{k}": v for k, v in counters.vision_dropped.items()},
                   **{f"rejected.{k}": v for k, v in self.rejected.items()},
@@ -182,16 +218,22 @@ class OrientationFusionNode(Node):
 
     def _publish_diagnostics(self) -> None:
         counters = self.filter.counters
-        dropped = sum(counters.vision_dropped.values()) + sum(self.rejected.values())
-        started = self.filter.latest is not None
-        level = OK if started and not dropped else WARN
-        message = (f"{counters.imu_samples} samples, {counters.vision_applied} vision applied, "
-                   f"{counters.vision_outliers} outliers, {dropped} dropped"
-                   + ("" if started else "; waiting for the first vision orientation"))
-        status = DiagnosticStatus(name="eye_vision: orientation_fusion", hardware_id="eye_imu",
-                                  level=bytes([level]), message=message)
-        status.values = [KeyValue(key=k, value=v) for k, v in self.diagnostic_values().items()]
-        array = DiagnosticArray(status=[status])
+        dropped = (sum(counters.vision_dropped.values()) + sum(self.rejected.values())
+                   + self.fusion.vision_out_of_order)
+        missing = self.missing_imu()
+        started = self.filter.latest is not None or self.fusion.vision_forwarded
+        level = OK if started and not dropped and missing is None else WARN
+        if missing is not None:
+            message = (f"vision only: no {missing} (the {missing.split('/')[0]} IMU is missing); "
+                       f"eye/fused/orientation is eye/vision/orientation at its rate, covariance from vision "
+                       f"({self.fusion.vision_forwarded} forwarded, {dropped} dropped)")
+        else:
+            message = (f"{counters.imu_samples} samples, {counters.vision_applied} vision applied, "
+                       f"{counters.vision_outliers} outliers, {dropped} dropped")
+        if not started:
+            message += "; waiting for the first vision orientation"
+        array = DiagnosticArray(status=[status("eye_vision: orientation_fusion", "eye_imu", level, message,
+                                               self.diagnostic_values())])
         array.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_publisher.publish(array)
         self._processing_s, self._age_s = [], []

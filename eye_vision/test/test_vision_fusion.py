@@ -226,3 +226,44 @@ def test_fusion_cli_refuses_a_run_too_short():
     result = subprocess.run([str(Path(sys.executable).parent / "eye-torsion"), "fusion", "--duration-s", "1", "--json"],
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and "--duration-s must exceed" in result.stderr
+
+
+def test_without_a_gyro_vision_is_the_estimate_and_the_gyro_coming_back_is_fused_again():
+    """GyroOrVision: with no gyro sample within the timeout, each vision orientation is the estimate at its
+    image's stamp with the vision covariance (never stamped before one already given); once the gyro comes
+    the filter fuses again, and a gap in the gyro longer than the timeout restarts it (nothing integrated
+    across the gap)."""
+    from eye_vision.fusion import FUSED, VISION_ONLY, GyroOrVision
+
+    fusion = GyroOrVision(OrientationFilter(NOISE), imu_timeout_s=0.1)
+    held = so3.exp(np.array([0.0, 0.1, 0.2]))
+    frames = np.arange(12) / 30.0
+    taken = [fusion.add_vision(t, held) for t in frames]
+    assert all(problem is None for problem, _ in taken) and fusion.mode == VISION_ONLY
+    # The first 0.1 s of images wait for the gyro (it may start later); from then on each is the estimate.
+    given = [(problem, estimate) for problem, estimate in taken if estimate is not None]
+    assert [e.stamp_s for _, e in given] == [t for t in frames if t > 0.1]
+    np.testing.assert_allclose(given[-1][1].covariance_head, NOISE.vision_sigma_rad ** 2 * np.eye(3), rtol=1e-12,
+                               atol=1e-20)
+    np.testing.assert_array_equal(given[-1][1].rotation, held)
+    problem, estimate = fusion.add_vision(frames[-2], held)       # older than an estimate already given
+    assert estimate is None and problem.startswith("out_of_order") and fusion.vision_out_of_order == 1
+
+    bias = np.array([0.01, -0.02, 0.015])
+
+    def gyro(start_s, stop_s):
+        """The gyro at rest from start_s, a vision frame every 1/30 s, 40 ms late; the last estimate."""
+        estimate, frame = None, start_s
+        for stamp in np.arange(start_s, stop_s, PERIOD):
+            if stamp - frame >= 0.040:
+                assert fusion.add_vision(frame, held)[1] is None      # into the filter, not forwarded
+                frame += 1.0 / 30.0
+            estimate = fusion.add_imu(stamp, bias) or estimate
+        return estimate
+
+    fused = gyro(0.4, 1.0)
+    assert fusion.mode == FUSED and fused.stamp_s > 0.9 and fusion.restarts == 0
+    assert math.degrees(float(np.linalg.norm(so3.log(fused.rotation.T @ held)))) < 0.05
+    after_gap = gyro(1.5, 2.0)                                   # 0.5 s without the gyro
+    assert fusion.restarts == 1 and fusion.mode == FUSED
+    assert math.degrees(float(np.linalg.norm(so3.log(after_gap.rotation.T @ held)))) < 0.05

@@ -1,9 +1,11 @@
 # The hardware graph (issue 7): the same nodes with the driver on the real serial port and the
 # estimator on the real camera's image topic. The plant sim runs beside them as a digital twin,
 # fed the real motor states; its prediction is published under eye/twin/ and compared with the
-# measured (vision) orientation by eye-analyze. The planner takes the eye's orientation fused from the
-# eye IMU's gyro and vision (eye_vision orientation_fusion, issue 13): the IMU's driver publishes
-# sensor_msgs/Imu on eye/imu. Adjust port, camera and IMU topics to the lab's setup.
+# measured (vision) orientation by eye-analyze. The planner takes eye/fused/orientation (eye_vision
+# orientation_fusion, issue 13): the eye IMU's gyro fused with vision once an IMU driver publishes
+# sensor_msgs/Imu on eye/imu; until then (no IMU driver ships yet) the vision orientation itself, at its
+# rate with its covariance, and orientation_fusion WARNs on /diagnostics that eye/imu is missing.
+# Adjust port, camera and IMU topics to the lab's setup.
 profile: hardware
 description: real XM430 bus and camera, plant sim as digital twin
 use_sim_time: false
