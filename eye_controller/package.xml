@@ -9,6 +9,7 @@
 
   <exec_depend>eye_description</exec_depend>
   <exec_depend>eye_plant_sim</exec_depend>
+  <exec_depend>eye_vision</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

@@ -7,6 +7,7 @@ Usage (angles on the command line in degrees, Fick gaze angles: horizontal + lef
     eye-plan series [--direction right|left|up|down] [--amplitudes 5 10 20 30 40 50 55] --json
     eye-plan bench [--n 60] [--seed S] --json
     eye-plan vor [--freq 0.5 1 2 4] [--amplitude-deg 5] [--cycles 2] [--step-deg D] [--seed S] --json
+    eye-plan vor --world-saccade H V [--amplitude-deg 5] [--seed S] --json
 
 ``--json`` prints exactly one JSON object on stdout; the progress bar (batch, series, bench) goes to
 stderr and only when stderr is a terminal.
@@ -283,8 +284,13 @@ def bench(args) -> dict:
 
 def vor(args) -> dict:
     """The VOR experiment (:func:`eye_controller.vor.vor_experiment`) with a progress bar on a terminal."""
-    from eye_controller.vor import vor_experiment
+    from eye_controller.vor import vor_experiment, world_saccade_experiment
 
+    if args.world_saccade is not None:
+        report = world_saccade_experiment(tuple(args.world_saccade), head_amplitude_deg=args.amplitude_deg,
+                                          seed=args.seed)
+        report.pop("series")
+        return report
     runs = len(args.freq) + (args.step_deg is not None)
     with tqdm(total=runs, desc="head motions", unit="run", file=sys.stderr, disable=not sys.stderr.isatty()) as bar:
         return vor_experiment(tuple(args.freq), head_amplitude_deg=args.amplitude_deg, cycles=args.cycles,
@@ -345,6 +351,9 @@ def _parser() -> argparse.ArgumentParser:
     vor_parser.add_argument("--cycles", type=float, default=2.0, help="cycles fitted per frequency (default 2)")
     vor_parser.add_argument("--step-deg", type=float, default=None, help="also a head torque step of this size, deg")
     vor_parser.add_argument("--seed", type=int, default=0, help="the head IMU's seed")
+    vor_parser.add_argument("--world-saccade", nargs=2, type=float, default=None, metavar=("H", "V"),
+                            help="instead: a saccade to this world gaze direction (deg, + left, + up) while the "
+                                 "head turns at 1 Hz, on the fused orientation")
     return parser
 
 
@@ -364,6 +373,8 @@ def main(argv=None) -> int:
         if not all(0.05 <= f <= 20.0 for f in args.freq) or not 0.0 < args.amplitude_deg <= 20.0 \
                 or not 0.5 <= args.cycles <= 50.0:
             parser.error("vor needs --freq in [0.05, 20] Hz, --amplitude-deg in (0, 20], --cycles in [0.5, 50]")
+        if args.world_saccade is not None and not all(abs(a) <= 30.0 for a in args.world_saccade):
+            parser.error("vor --world-saccade needs H and V within 30 deg")
         result = vor(args)
     elif args.command == "bench":
         if args.n < 1:

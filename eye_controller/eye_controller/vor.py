@@ -19,6 +19,15 @@ along the yaw; 55 ms and 1.2e-3 s² at primary position). The commands change at
 ``speed_fraction`` (the planner's, 0.85) of the no-load speed per period. A target beyond the
 workspace (no equilibrium without slack) holds the last command and is counted.
 
+**A saccade on a moving head** (:meth:`GazeStabilizer.saccade_to`): the target is a gaze direction in
+the world (the frame the stabiliser started in). The held world orientation moves to the one whose
+line of sight points there (the shortest rotation from the present line of sight, so no torsion is
+added in the world) along a minimum-jerk profile of the human main sequence's duration
+(``D = 2.2 ms/° · A + 21 ms``, Carpenter 1988: /work/shared/reference/oculomotor.md), taken ahead by
+the same ``τ₁`` as the head; the reflex goes on through it, so the eye lands on the world target however
+the head turns meanwhile. The commands keep the speed limit, so on this robot the eye lands later than
+the human profile (:func:`world_saccade_experiment` measures it on the fused orientation).
+
 :func:`vor_experiment` is the experiment of issue 13 (``eye-plan vor``): the head, free on its neck,
 is driven by yaw torques (sinusoids, or a step) on a robot that differs from the controller's model;
 it reports the reflex's gain and phase (eye-in-head against head, ``gain = 1``, ``phase = 0`` for a
@@ -40,6 +49,8 @@ from .plant_models import PlantModels
 
 #: Human horizontal VOR gain in the dark at 0.5–4 Hz (the issue's figure; e.g. Barnes 1993, Leigh & Zee).
 HUMAN_GAIN_RANGE = (0.9, 1.0)
+#: The human main sequence's duration, ``D = slope · A + intercept`` (Carpenter 1988; reference/oculomotor.md).
+MAIN_SEQUENCE_S_PER_DEG, MAIN_SEQUENCE_INTERCEPT_S = 2.2e-3, 21e-3
 
 
 @dataclass(frozen=True)
@@ -94,6 +105,8 @@ class GazeStabilizer:
         self.gaze_world: np.ndarray | None = None
         self.command: np.ndarray | None = None
         self._rates: list[np.ndarray] = []
+        self._saccade: tuple[np.ndarray, np.ndarray, float] | None = None   # (from, rotation vector, duration s)
+        self._saccade_elapsed_s = 0.0
 
     def calibrate(self, head_gyro_at_rest: np.ndarray) -> np.ndarray:
         """The head gyro's bias (rad/s) from samples (N, 3) taken with the head still; kept and returned."""
@@ -107,6 +120,39 @@ class GazeStabilizer:
         self.gaze_world = np.asarray(eye_in_head, dtype=float).copy()
         self.command = np.asarray(command, dtype=float).copy()
         self._rates = []
+        self._saccade = None
+
+    def saccade_to(self, direction_world) -> float:
+        """Move the held gaze to the world direction ``direction_world`` (3,) (module doc); the saccade's
+        amplitude, rad. Its duration is the main sequence's; it starts at the next :meth:`update`."""
+        if self.gaze_world is None:
+            raise RuntimeError("start() the stabiliser first")
+        target = np.asarray(direction_world, dtype=float)
+        norm = float(np.linalg.norm(target))
+        if not (math.isfinite(norm) and norm > 0.0):
+            raise ValueError(f"a gaze direction must be a finite non-zero vector, got {target.tolist()}")
+        sight = self.gaze_world[:, 0]
+        target = target / norm
+        axis = np.cross(sight, target)
+        amplitude = math.atan2(float(np.linalg.norm(axis)), float(sight @ target))
+        turn = np.zeros(3) if amplitude == 0.0 else amplitude * axis / np.linalg.norm(axis)
+        duration = MAIN_SEQUENCE_S_PER_DEG * math.degrees(amplitude) + MAIN_SEQUENCE_INTERCEPT_S
+        # The turn in the world, as a rotation vector in the gaze's own frame: gaze(s) = from · exp(s · turn_eye).
+        self._saccade = (self.gaze_world.copy(), self.gaze_world.T @ turn, duration)
+        self._saccade_elapsed_s = 0.0
+        return amplitude
+
+    def _held_gaze(self) -> np.ndarray:
+        """The world orientation to hold this period, ``τ₁`` ahead along a saccade in progress."""
+        if self._saccade is None:
+            return self.gaze_world
+        start, turn, duration = self._saccade
+        self._saccade_elapsed_s += self.config.control_period_s
+        f = min(1.0, (self._saccade_elapsed_s + self.lead_s) / duration)
+        self.gaze_world = start @ so3.exp((10 * f ** 3 - 15 * f ** 4 + 6 * f ** 5) * turn)
+        if f >= 1.0:
+            self._saccade = None
+        return self.gaze_world
 
     def update(self, head_gyro_rad_s: np.ndarray) -> np.ndarray:
         """One control period with the head gyro's newest rate (rad/s, head frame): the spindle goals (rad)."""
@@ -119,7 +165,7 @@ class GazeStabilizer:
         acceleration = (rate - self._rates[0]) / (dt * (len(self._rates) - 1)) if len(self._rates) > 1 else 0.0 * rate
         self.head_world = self.head_world @ so3.exp(mean * dt)
         predicted = self.head_world @ so3.exp(rate * self.lead_s + acceleration * self.lead2_s2)
-        desired = predicted.T @ self.gaze_world
+        desired = predicted.T @ self._held_gaze()
         self.counters.updates += 1
         equilibrium = self.plant.equilibrium(Rotation.from_matrix(desired), check_stability=False)
         if not equilibrium.feasible:
@@ -281,3 +327,99 @@ def vor_experiment(frequencies_hz=(0.5, 1.0, 2.0, 4.0), head_amplitude_deg: floa
                           "outside_workspace": stabilizer.counters.outside_workspace,
                           "speed_limited": stabilizer.counters.speed_limited}
     return report
+
+
+def world_saccade_experiment(target_deg=(10.0, 5.0), head_frequency_hz: float = 1.0,
+                             head_amplitude_deg: float = 5.0, saccade_after_s: float = 0.3, hold_s: float = 0.6,
+                             config: VorConfig | None = None, seed: int = 0, physics_dt_s: float = 1e-3,
+                             rest_s: float = 0.5, vision_latency_s: float = 0.040,
+                             vision_jitter_s: float = 0.010) -> dict:
+    """A saccade to a world gaze direction while the head turns, on the fused orientation (module doc).
+
+    The robot of :func:`vor_experiment` (stiffer cables, heavier globe, the simulated BMI088s); its eye
+    orientation is what the robot would know: the eye and head gyros fused with vision
+    (:class:`eye_vision.fusion.OrientationFilter`, the head gyro's mode; vision the true orientation with
+    the filter's σ_v of noise, at 30 Hz, each ``vision_latency_s`` + U(0, ``vision_jitter_s``) late). After
+    ``rest_s`` at rest (the biases) the reflex starts on the fused orientation with the head driven by a
+    yaw sinusoid; ``saccade_after_s`` later the gaze is sent to ``target_deg`` = (horizontal, vertical)
+    in the world (the head's frame at the start; + left, + up). Reported: the landing time (the true line of
+    sight within 0.5° of the target for good), and over the last ``hold_s / 2`` the world error of the true
+    line of sight and of the fused one (the stabiliser's head orientation times the fused eye in the head),
+    RMS and max, deg.
+    """
+    from eye_description.description import load_description
+    from eye_description.head import load_head
+    from eye_plant_sim.dynamics import EyeModel
+    from eye_plant_sim.head import HeadModel
+    from eye_plant_sim.head_motion import HeadTorqueProfile, torque_for_amplitude
+    from eye_plant_sim.moving_head import ServoedMovingHead
+    from eye_vision.fusion import FusionNoise, OrientationFilter
+
+    description = load_description(with_camera=False)
+    plant = PlantModels(description)
+    head_description = load_head()
+    head = HeadModel.from_spec(head_description.head)
+    start = plant.equilibrium(Rotation.identity())
+    config = config or VorConfig()
+    control_steps = int(round(config.control_period_s / physics_dt_s))
+    robot = ServoedMovingHead(EyeModel.from_description(robot_description(description)), description.motor,
+                              start.rotation.as_matrix(), start.command, head, head_description.imu, seed)
+    noise = FusionNoise.from_imu_spec(head_description.imu)
+    fusion = OrientationFilter(noise, head_gyro=True)
+    rng = np.random.default_rng(seed + 700)
+    stabilizer = GazeStabilizer(plant, config)
+    torque = HeadTorqueProfile("sine", torque_for_amplitude(head, math.radians(head_amplitude_deg), head_frequency_hz),
+                               head_frequency_hz)
+    horizontal, vertical = np.radians(target_deg)
+    target = np.array([math.cos(vertical) * math.cos(horizontal), math.cos(vertical) * math.sin(horizontal),
+                       math.sin(vertical)])
+    steps_rest = int(round(rest_s / physics_dt_s))
+    steps_saccade = steps_rest + int(round(saccade_after_s / physics_dt_s))
+    steps = steps_saccade + int(round(hold_s / physics_dt_s))
+    command, fused, taken, vision, next_frame_s = start.command, None, 0, [], 0.0
+    head_at_start = None
+    true_error, fused_error, times = [], [], []
+    for index in range(steps):
+        now = index * physics_dt_s
+        if now >= next_frame_s:
+            next_frame_s += 1.0 / 30.0
+            seen = robot.state.eye_in_head @ so3.exp(rng.normal(0.0, noise.vision_sigma_rad, 3))
+            vision.append((now + vision_latency_s + rng.uniform(0.0, vision_jitter_s), now, seen))
+        for arrived in [v for v in vision if v[0] <= now]:
+            vision.remove(arrived)
+            fusion.add_vision(arrived[1], arrived[2])
+        for eye_sample, head_sample in zip(robot.eye_samples[taken:], robot.head_samples[taken:]):
+            fused = fusion.add_imu(eye_sample.stamp_s, eye_sample.angular_velocity, head_sample.angular_velocity) or fused
+        taken = len(robot.eye_samples)
+        if index == steps_rest:
+            stabilizer.calibrate([s.angular_velocity for s in robot.head_samples])
+            stabilizer.start(fused.rotation, command)
+            head_at_start = robot.state.head_world.copy()
+        if index == steps_saccade:
+            amplitude = stabilizer.saccade_to(target)
+        if index >= steps_rest and (index - steps_rest) % control_steps == 0:
+            command = stabilizer.update(robot.head_samples[-1].angular_velocity)
+        robot.step(now, physics_dt_s, command, torque.torque_at(now - rest_s) if index >= steps_rest else None)
+        if index >= steps_saccade:
+            sight = (head_at_start.T @ robot.state.eye_world)[:, 0]
+            fused_sight = (stabilizer.head_world @ fused.rotation)[:, 0]
+            times.append(now + physics_dt_s - steps_saccade * physics_dt_s)
+            true_error.append(math.degrees(math.acos(min(1.0, float(sight @ target)))))
+            fused_error.append(math.degrees(math.acos(min(1.0, float(fused_sight @ target)))))
+    times, true_error, fused_error = np.array(times), np.array(true_error), np.array(fused_error)
+    outside = np.nonzero(true_error > 0.5)[0]
+    landed = outside[-1] + 1 if outside.size else 0
+    held = times >= times[-1] - 0.5 * hold_s
+    return {"target_deg": list(target_deg), "amplitude_deg": math.degrees(amplitude),
+            "head_frequency_hz": head_frequency_hz, "head_amplitude_deg": head_amplitude_deg,
+            "main_sequence_duration_ms": 1e3 * (MAIN_SEQUENCE_S_PER_DEG * math.degrees(amplitude)
+                                                + MAIN_SEQUENCE_INTERCEPT_S),
+            "landing_time_ms": 1e3 * float(times[landed]) if landed < times.size else None,
+            "world_error_true_rms_deg": float(np.sqrt(np.mean(true_error[held] ** 2))),
+            "world_error_true_max_deg": float(true_error[held].max()),
+            "world_error_fused_rms_deg": float(np.sqrt(np.mean(fused_error[held] ** 2))),
+            "world_error_fused_max_deg": float(fused_error[held].max()),
+            "speed_limited": stabilizer.counters.speed_limited,
+            "outside_workspace": stabilizer.counters.outside_workspace,
+            "series": {"time_ms": (1e3 * times).tolist(), "true_error_deg": true_error.tolist(),
+                       "fused_error_deg": fused_error.tolist()}}

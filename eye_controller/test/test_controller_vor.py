@@ -73,3 +73,47 @@ def test_the_head_gyros_bias_is_calibrated_away(plant):
     np.testing.assert_allclose(command, start.command, atol=1e-4)
     with pytest.raises(ValueError, match="lead_s"):
         VorConfig(lead_s=-1.0)
+
+
+def test_a_world_saccade_follows_the_main_sequence_in_the_world_while_the_head_turns(plant):
+    """The mechanics of GazeStabilizer.saccade_to: the held world gaze turns from the present line of sight
+    to the world direction asked for along a minimum-jerk profile of the main sequence's duration
+    (D = 2.2 ms/deg A + 21 ms) at every control period (a lead of 0 here), and then points exactly
+    there; the commands are the exact equilibrium of that world gaze seen from the turning head."""
+    from eye_controller.vor import MAIN_SEQUENCE_INTERCEPT_S, MAIN_SEQUENCE_S_PER_DEG
+    from eye_plant_sim import so3
+
+    config = VorConfig(lead_s=0.0, lead2_s2=0.0, speed_fraction=1.0)
+    stabilizer = GazeStabilizer(plant, config)
+    stabilizer.start(np.eye(3), plant.equilibrium(Rotation.identity()).command)
+    target = Rotation.from_euler("zy", [10.0, -5.0], degrees=True).apply([1.0, 0.0, 0.0])   # 10 deg left, 5 up
+    amplitude = stabilizer.saccade_to(target)
+    assert math.degrees(amplitude) == pytest.approx(math.degrees(math.acos(target[0])), abs=1e-9)
+    duration = MAIN_SEQUENCE_S_PER_DEG * math.degrees(amplitude) + MAIN_SEQUENCE_INTERCEPT_S
+    periods = int(round(duration / config.control_period_s))
+    head_rate = np.array([0.0, 0.0, math.radians(20.0)])     # the head turning at 20 deg/s meanwhile
+    turned = []
+    for period in range(periods + 40):
+        command = stabilizer.update(head_rate)
+        turned.append(math.acos(min(1.0, float(stabilizer.gaze_world[:, 0] @ [1.0, 0.0, 0.0]))) / amplitude)
+    f = np.minimum(1.0, (np.arange(1, periods + 41) * config.control_period_s) / duration)
+    np.testing.assert_allclose(turned, 10 * f ** 3 - 15 * f ** 4 + 6 * f ** 5, atol=1e-9)
+    np.testing.assert_allclose(stabilizer.gaze_world[:, 0], target, atol=1e-12)
+    expected = plant.equilibrium(Rotation.from_matrix(stabilizer.head_world.T @ stabilizer.gaze_world),
+                                 check_stability=False).command
+    np.testing.assert_allclose(command, expected, atol=1e-9)
+    with pytest.raises(ValueError):
+        stabilizer.saccade_to([0.0, 0.0, 0.0])
+
+
+def test_a_saccade_on_a_moving_head_lands_on_the_world_target_on_the_fused_orientation():
+    """Issue 13: on the robot that differs from the model, the head swinging 5 deg at 1 Hz, the eye's
+    orientation the gyros fused with delayed vision: an 11 deg saccade to a world direction lands within
+    0.5 deg of it (true and fused line of sight, a chosen bound: the reflex's own error at 1 Hz is
+    0.2 deg RMS) and stays there while the head goes on turning."""
+    from eye_controller.vor import world_saccade_experiment
+
+    report = world_saccade_experiment((10.0, 5.0), hold_s=0.4)
+    assert report["landing_time_ms"] is not None and report["landing_time_ms"] < 250.0
+    assert report["world_error_true_max_deg"] < 0.5 and report["world_error_fused_max_deg"] < 0.5
+    assert report["outside_workspace"] == 0
