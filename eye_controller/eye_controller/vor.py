@@ -44,6 +44,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from eye_plant_sim import so3
+from eye_plant_sim.head import line_of_sight_yaw
 
 from .plant_models import PlantModels
 
@@ -204,12 +205,7 @@ def lead_coefficients(plant: PlantModels, rotation: Rotation | None = None, axis
     return first, second
 
 
-def _yaw(rotations: np.ndarray) -> np.ndarray:
-    """Horizontal (Fick) angle of the line of sight, rad: ``atan2(R10, R00)``."""
-    return np.arctan2(rotations[:, 1, 0], rotations[:, 0, 0])
-
-
-def _sinusoid_fit(time_s: np.ndarray, signal: np.ndarray, frequency_hz: float) -> complex:
+def sinusoid_phasor(time_s: np.ndarray, signal: np.ndarray, frequency_hz: float) -> complex:
     """Least-squares phasor ``A e^{iφ}`` of ``signal ≈ A sin(2πft + φ) + c + d t`` (a drift absorbed)."""
     w = 2.0 * math.pi * frequency_hz
     basis = np.column_stack([np.sin(w * time_s), np.cos(w * time_s), np.ones_like(time_s), time_s])
@@ -302,9 +298,9 @@ def vor_experiment(frequencies_hz=(0.5, 1.0, 2.0, 4.0), head_amplitude_deg: floa
         times, head_world, eye_world, gaze_start, stabilizer = run(
             HeadTorqueProfile("sine", amplitude, frequency).torque_at, duration)
         fitted = times >= settle_cycles / frequency
-        head_phasor = _sinusoid_fit(times[fitted], _yaw(head_world[fitted]), frequency)
-        in_head = _yaw(np.swapaxes(head_world, 1, 2) @ eye_world)
-        eye_phasor = _sinusoid_fit(times[fitted], in_head[fitted], frequency)
+        head_phasor = sinusoid_phasor(times[fitted], line_of_sight_yaw(head_world[fitted]), frequency)
+        in_head = line_of_sight_yaw(np.swapaxes(head_world, 1, 2) @ eye_world)
+        eye_phasor = sinusoid_phasor(times[fitted], in_head[fitted], frequency)
         ratio = eye_phasor / -head_phasor
         error = gaze_error_deg(eye_world[fitted], gaze_start)
         report["frequencies"].append({
@@ -318,8 +314,8 @@ def vor_experiment(frequencies_hz=(0.5, 1.0, 2.0, 4.0), head_amplitude_deg: floa
         times, head_world, eye_world, gaze_start, stabilizer = run(step.torque_at, step_duration_s)
         after = times >= 0.0
         error = gaze_error_deg(eye_world[after], gaze_start)
-        head_deg = np.degrees(_yaw(head_world[after]))
-        in_head_deg = np.degrees(_yaw(np.swapaxes(head_world, 1, 2) @ eye_world)[after])
+        head_deg = np.degrees(line_of_sight_yaw(head_world[after]))
+        in_head_deg = np.degrees(line_of_sight_yaw(np.swapaxes(head_world, 1, 2) @ eye_world)[after])
         report["step"] = {"step_deg": step_deg, "final_head_deg": float(head_deg[-1]),
                           "gain": float(-(in_head_deg[-1] - in_head_deg[0]) / (head_deg[-1] - head_deg[0])),
                           "gaze_error_rms_deg": float(np.sqrt(np.mean(error ** 2))),

@@ -439,7 +439,7 @@ def lag_s(time_s: np.ndarray, leader: np.ndarray, follower: np.ndarray, max_lag_
     return float(lags[int(np.argmin(residuals))])
 
 
-def _yaw(rotations: np.ndarray) -> np.ndarray:
+def line_of_sight_yaw(rotations: np.ndarray) -> np.ndarray:
     """Horizontal (Fick) angle of the line of sight of rotations (N, 3, 3), rad: ``atan2(R10, R00)``."""
     return np.arctan2(rotations[:, 1, 0], rotations[:, 0, 0])
 
@@ -493,7 +493,7 @@ def eye_step(eye: EyeModel, motor: MotorSpec | None, angle_deg: float, duration_
     for index in range(1, steps + 1):
         plant.step(dt_s, goal.spindle_rad)
         rotations[index] = plant.state.eye_in_head
-    return np.arange(steps + 1) * dt_s, np.degrees(_yaw(rotations))
+    return np.arange(steps + 1) * dt_s, np.degrees(line_of_sight_yaw(rotations))
 
 
 def head_step_response(eye: EyeModel, head: HeadModel, motor: MotorSpec | None, angle_deg: float = 20.0,
@@ -516,8 +516,8 @@ def head_step_response(eye: EyeModel, head: HeadModel, motor: MotorSpec | None, 
         plant.step(dt_s, rest.spindle_rad, torque)
         head_world[index], eye_world[index] = plant.state.head_world, plant.state.eye_world
     time_s = np.arange(steps + 1) * dt_s
-    head_deg, eye_deg = np.degrees(_yaw(head_world)), np.degrees(_yaw(eye_world))
-    in_head = np.degrees(_yaw(np.swapaxes(head_world, 1, 2) @ eye_world))
+    head_deg, eye_deg = np.degrees(line_of_sight_yaw(head_world)), np.degrees(line_of_sight_yaw(eye_world))
+    in_head = np.degrees(line_of_sight_yaw(np.swapaxes(head_world, 1, 2) @ eye_world))
     eye_time, eye_angle = eye_step(eye, motor, angle_deg, duration_s=1.0, dt_s=dt_s)
     k, inertia, damping = head.neck_stiffness[2, 2], head.inertia[2, 2], head.neck_damping_n_m_s
     return HeadStepResponse(
@@ -560,7 +560,7 @@ def eye_step_head_motion(eye: EyeModel, head: HeadModel, motor: MotorSpec | None
     for index in range(1, steps + 1):
         plant.step(dt_s, goal.spindle_rad)
         head_world[index], eye_in_head[index] = plant.state.head_world, plant.state.eye_in_head
-    eye_deg, head_deg = np.degrees(_yaw(eye_in_head)), np.degrees(_yaw(head_world))
+    eye_deg, head_deg = np.degrees(line_of_sight_yaw(eye_in_head)), np.degrees(line_of_sight_yaw(head_world))
     step_deg = float(eye_deg[-1] - eye_deg[0])
     estimate = eye.inertia[2, 2] / head.inertia[2, 2] * abs(step_deg)
     return EyeStepHeadMotion(np.arange(steps + 1) * dt_s, eye_deg, head_deg, step_deg,
