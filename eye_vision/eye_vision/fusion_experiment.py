@@ -17,7 +17,8 @@ against the truth there (the angle of ``R_estᵀ R_true``):
 - **fused**: :class:`~eye_vision.fusion.OrientationFilter`'s output for that sample (only the vision
   that had arrived by then);
 - **vision only**: the newest vision orientation that had arrived (held);
-- **gyro only**: the eye gyro integrated from the truth at the start, its bias calibrated over the
+- **gyro only**: the eye gyro (on a free head, less the head gyro's integral) integrated from the truth
+  at the start, each gyro's bias calibrated over the
   first fixation (``rest_s``) at rest, as a lab would.
 
 Phases by the truth's eye speed in the head: **fixation** below 5 °/s, **saccade** above 30 °/s (the
@@ -195,14 +196,20 @@ def fusion_experiment(duration_s: float = 4.0, targets_deg=DEFAULT_TARGETS_DEG, 
     if not (have_fused[scored].all() and have_vision[scored].all()):
         raise RuntimeError("no vision orientation before the scored part of the run: lengthen rest_s")
 
-    # Gyro only: from the truth, bias from the rest period, the same integration as the IMU's doc.
+    # Gyro only: from the truth, bias from the rest period, the same integration as the IMU's doc; on a
+    # free head the eye in the world and the head (from the head gyro, its bias the same way), then the
+    # eye in the head between them.
     period = 1.0 / spec.rate_hz
-    bias = eye_gyro[stamps < rest_s].mean(axis=0)
+    at_rest = stamps < rest_s
+    bias, head_bias = eye_gyro[at_rest].mean(axis=0), head_gyro[at_rest].mean(axis=0)
     gyro_only = np.empty_like(fused)
-    rotation = true_at[0]
+    rotation, head_rotation = true_at[0], np.eye(3)
     for k in range(len(stamps)):
-        rotation = rotation @ so3.exp((eye_gyro[k] - bias) * period) if k else rotation
-        gyro_only[k] = rotation
+        if k:
+            rotation = rotation @ so3.exp((eye_gyro[k] - bias) * period)
+            if free:
+                head_rotation = head_rotation @ so3.exp((head_gyro[k] - head_bias) * period)
+        gyro_only[k] = head_rotation.T @ rotation
 
     latencies = np.array([arrival - stamp for arrival, stamp, rotation in vision if rotation is not None])
     counters = dataclasses.asdict(fusion.counters)
