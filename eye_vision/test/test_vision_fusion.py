@@ -218,14 +218,12 @@ def test_on_the_plant_fused_beats_gyro_only_and_vision_only():
     assert report["counters"]["vision_outliers"] == 0 and report["frames_with_markers"] == report["frames"]
 
 
-def test_fusion_cli_refuses_a_run_too_short():
-    import subprocess
-    import sys
-    from pathlib import Path
+def test_fusion_cli_refuses_a_run_too_short(capsys):
+    from eye_vision.cli import main
 
-    result = subprocess.run([str(Path(sys.executable).parent / "eye-torsion"), "fusion", "--duration-s", "1", "--json"],
-                            capture_output=True, text=True, timeout=60)
-    assert result.returncode == 2 and "--duration-s must exceed" in result.stderr
+    with pytest.raises(SystemExit) as refused:                      # eye-torsion fusion, in process
+        main(["fusion", "--duration-s", "1", "--json"])
+    assert refused.value.code == 2 and "--duration-s must exceed" in capsys.readouterr().err
 
 
 def test_without_a_gyro_vision_is_the_estimate_and_the_gyro_coming_back_is_fused_again():
