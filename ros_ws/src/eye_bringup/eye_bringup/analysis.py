@@ -41,6 +41,12 @@ Sections:
   interpolated linearly, a newer trajectory replacing the rest of an older one).
 - ``twin``: hardware profile's digital twin: angle between the twin's predicted
   orientation and the measured one, at the measured samples.
+- ``moving_head`` (issue 13; the sim_head profile): the fused orientation's (``/eye/fused/orientation``)
+  and vision's errors against the plant's truth at their own stamps (RMS, max), and the VOR: from
+  the head's first turn of 0.1° on, the head's yaw (``/head/orientation``) and the eye's yaw in the
+  head fitted as sinusoids at the head's dominant frequency, gain ``|eye| / |head|`` and phase
+  against the perfect reflex's ``−head`` (+: the eye leads), and the line of sight's drift in the
+  world; its figure draws the errors and both yaws.
 - ``timing``: how the run kept time, from the nodes' ``/diagnostics`` in the bag. A
   **lockstep** run (the sim profile) is on simulated time: its figures do not depend on the
   host, and the section gives the real-time factor reached and any plan that reached the driver
@@ -110,6 +116,8 @@ class Options:
     tensions_topic: str = "/eye/cable_tensions"
     twin_topic: str = "/eye/twin/orientation"
     twin_measured_topic: str = "/eye/vision/orientation"
+    head_orientation_topic: str = "/head/orientation"
+    fused_orientation_topic: str = "/eye/fused/orientation"
     target_topic: str = "/eye/target"
     diagnostics_topic: str = "/diagnostics"
     detection_threshold: float = om.DEFAULT_DETECTION_THRESHOLD
@@ -196,7 +204,8 @@ def analyze(bag_path: str | Path, options: Options = Options()) -> Report:
         data = load(reader, [options.orientation_topic, options.vision_orientation_topic,
                              options.vision_torsion_topic, options.motor_states_topic, options.motor_commands_topic,
                              options.motor_trajectory_topic, options.tensions_topic, options.twin_topic,
-                             options.twin_measured_topic, options.target_topic])
+                             options.twin_measured_topic, options.target_topic, options.head_orientation_topic,
+                             options.fused_orientation_topic])
         diagnostics = [reader.deserialize(m) for m in reader.messages([options.diagnostics_topic])] \
             if options.diagnostics_topic in topics else []
     report = Report(str(bag_path))
@@ -215,6 +224,7 @@ def analyze(bag_path: str | Path, options: Options = Options()) -> Report:
     _tension(report, data, options, custom)
     _tracking(report, data, options)
     _twin(report, data, options, custom)
+    _moving_head(report, data, options)
     _timing(report, diagnostics, _first_command_s(data, options))
     return report
 
@@ -621,6 +631,78 @@ def _twin(report: Report, data: dict[str, Samples], options: Options, custom: di
     report.plots["twin"] = (measured.times[inside], error)
 
 
+def _dominant_frequency_hz(times: np.ndarray, signal: np.ndarray) -> float:
+    """The frequency of the sinusoid that fits ``signal`` best (Hz): the spectrum's peak, refined by the
+    least-squares fit's amplitude within one bin of it (:func:`eye_controller.vor.sinusoid_phasor`)."""
+    from scipy.optimize import minimize_scalar
+
+    from eye_controller.vor import sinusoid_phasor
+
+    spectrum = np.abs(np.fft.rfft(signal - np.polyval(np.polyfit(times, signal, 1), times)))
+    frequencies = np.fft.rfftfreq(times.size, float(np.median(np.diff(times))))
+    peak = float(frequencies[1 + int(np.argmax(spectrum[1:]))])
+    step = float(frequencies[1])
+    fit = minimize_scalar(lambda f: -abs(sinusoid_phasor(times, signal, f)),
+                          bounds=(max(peak - step, 0.5 * step), peak + step), method="bounded",
+                          options={"xatol": 1e-4})
+    return float(fit.x)
+
+
+def _moving_head(report: Report, data: dict[str, Samples], options: Options) -> None:
+    """The eye on a moving head (issue 13): the fused orientation's and vision's errors against the plant's
+    truth, and the VOR's gain and phase at the head's own frequency."""
+    from eye_controller.vor import sinusoid_phasor
+    from eye_plant_sim.head import line_of_sight_yaw
+
+    head, truth = data.get(options.head_orientation_topic), data.get(options.orientation_topic)
+    if head is None or head.times.size < 2:
+        report.sections["moving_head"] = absent(f"no head orientation on {options.head_orientation_topic} "
+                                                "(the head is fixed; the sim_head profile moves it)")
+        return
+    if truth is None or truth.times.size < 2:
+        report.sections["moving_head"] = absent(f"no plant truth on {options.orientation_topic}")
+        return
+    section = {"status": "ok", "head_topic": options.head_orientation_topic, "estimates": {}}
+    truth_at = Slerp(truth.times, orientations(truth))
+    series = {}
+    for name, topic in (("fused", options.fused_orientation_topic), ("vision", options.vision_orientation_topic)):
+        estimate = data.get(topic)
+        inside = (estimate.times >= truth.times[0]) & (estimate.times <= truth.times[-1]) if estimate else None
+        if estimate is None or not inside.any():
+            section["estimates"][name] = absent(f"no {name} orientation on {topic} within the truth's span")
+            continue
+        times = estimate.times[inside]
+        error = (orientations(estimate)[np.flatnonzero(inside)].inv() * truth_at(times)).magnitude()
+        section["estimates"][name] = {"topic": topic, "samples": int(inside.sum()),
+                                      "error_deg": {"rms": float(np.rad2deg(np.sqrt(np.mean(error ** 2)))),
+                                                    "max": float(np.rad2deg(error.max()))}}
+        series[name] = (times, np.rad2deg(error))
+    # The VOR: the head's yaw and the eye's yaw in the head over their common span, at the head's frequency.
+    start, stop = max(head.times[0], truth.times[0]), min(head.times[-1], truth.times[-1])
+    times = head.times[(head.times >= start) & (head.times <= stop)]
+    head_rotations = orientations(head)[np.flatnonzero((head.times >= start) & (head.times <= stop))]
+    head_yaw = line_of_sight_yaw(head_rotations.as_matrix())
+    moving = np.flatnonzero(np.abs(head_yaw - head_yaw[0]) > np.deg2rad(0.1)) if times.size else np.zeros(0, int)
+    vor = absent("the head did not turn by 0.1 deg")
+    if moving.size and times[-1] - times[moving[0]] > 0.2:
+        times, head_rotations, head_yaw = times[moving[0]:], head_rotations[moving[0]:], head_yaw[moving[0]:]
+        eye_in_head = truth_at(times)
+        eye_yaw = line_of_sight_yaw(eye_in_head.as_matrix())
+        frequency = _dominant_frequency_hz(times, head_yaw)
+        head_phasor = sinusoid_phasor(times, head_yaw, frequency)
+        ratio = sinusoid_phasor(times, eye_yaw, frequency) / -head_phasor
+        sight = (head_rotations * eye_in_head).as_matrix()[:, :, 0]
+        gaze_error = np.degrees(np.arccos(np.clip(sight @ sight[0], -1.0, 1.0)))
+        vor = {"status": "ok", "from_s": float(times[0]), "duration_s": float(times[-1] - times[0]),
+               "frequency_hz": frequency, "head_amplitude_deg": float(np.rad2deg(abs(head_phasor))),
+               "gain": float(abs(ratio)), "phase_deg": float(np.degrees(np.angle(ratio))),
+               "gaze_error_deg": {"rms": float(np.sqrt(np.mean(gaze_error ** 2))), "max": float(gaze_error.max())}}
+        series["yaw"] = (times, np.rad2deg(head_yaw), np.rad2deg(eye_yaw))
+    section["vor"] = vor
+    report.sections["moving_head"] = section
+    report.plots["moving_head"] = (series,)
+
+
 def _first_command_s(data: dict[str, Samples], options: Options) -> float | None:
     times = [data[t].times[0] for t in (options.target_topic, options.motor_trajectory_topic, options.motor_commands_topic)
              if t in data and data[t].times.size]
@@ -697,7 +779,8 @@ def _timing(report: Report, diagnostics: list, first_command_s: float | None) ->
 
 
 def summary_lines(sections: dict) -> list[str]:
-    """Six lines: main sequence fit, Listing's plane, final error (and tracking), slack events, vision error, timing."""
+    """Six lines: main sequence fit, Listing's plane, final error (and tracking), slack events, vision error, timing;
+    a seventh for a bag of a moving head: the fused orientation's and vision's errors, the VOR."""
     def line(label: str, name: str, text) -> str:
         section = sections.get(name, {})
         if section.get("status") != "ok":
@@ -741,6 +824,17 @@ def summary_lines(sections: dict) -> list[str]:
                     f"(within {near['eccentricity_deg']:g} deg of primary gaze)")
         return f"{'; '.join(one(e) for e in section['estimates'].values())} ({len(section['cycles'])} motor cycles)"
 
+    def moving_head(section):
+        def one(name):
+            estimate = section["estimates"][name]
+            if estimate.get("status") == "absent":
+                return f"{name} absent"
+            return f"{name} RMS {estimate['error_deg']['rms']:.3f} deg, max {estimate['error_deg']['max']:.3f} deg"
+        vor = section["vor"]
+        reflex = (f"VOR at {vor['frequency_hz']:.2f} Hz: gain {vor['gain']:.3f}, phase {vor['phase_deg']:+.1f} deg"
+                  if vor.get("status") == "ok" else f"VOR absent ({vor['reason']})")
+        return f"{one('fused')}; {one('vision')}; {reflex}"
+
     def timing(section):
         if section["mode"] == "lockstep":
             factor = section["real_time_factor"]
@@ -758,4 +852,6 @@ def summary_lines(sections: dict) -> list[str]:
             line("final error", "final_error", final),
             line("slack", "tension", slack),
             line("vision torsion error", "torsion", vision),
-            line("timing", "timing", timing)]
+            line("timing", "timing", timing)] + (
+        [line("moving head", "moving_head", moving_head)] if sections.get("moving_head", {}).get("status") == "ok"
+        else [])

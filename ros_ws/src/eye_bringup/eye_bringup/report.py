@@ -137,10 +137,31 @@ def _twin_figure(path: Path, times, error) -> None:
     _error_figure(path, times, error[:, None], ["twin − measured"], "angle (deg)", "twin prediction error")
 
 
+def _moving_head_figure(path: Path, series: dict) -> None:
+    figure = Figure(figsize=(9, 5.5))
+    errors_axis, yaw_axis = figure.subplots(2, 1)
+    start = min(values[0][0] for values in series.values())
+    for name in ("fused", "vision"):
+        if name in series:
+            times, error = series[name]
+            errors_axis.plot(times - start, error, lw=0.8, marker="." if name == "vision" else None, label=name)
+    errors_axis.set_ylabel("error vs plant (deg)")
+    errors_axis.set_title("eye orientation in the head: estimates against the plant's truth")
+    errors_axis.legend(fontsize=8)
+    if "yaw" in series:
+        times, head, eye = series["yaw"]
+        yaw_axis.plot(times - start, head, lw=0.9, label="head in the world")
+        yaw_axis.plot(times - start, -eye, lw=0.9, label="− eye in the head (on the head's for a perfect VOR)")
+        yaw_axis.legend(fontsize=8)
+    yaw_axis.set_xlabel("time (s)")
+    yaw_axis.set_ylabel("yaw (deg)")
+    _save(figure, path)
+
+
 #: The figure of each plot in :attr:`Report.plots`, drawn into ``<name>.png``.
 _FIGURES = {"speed": _speed_figure, "main_sequence": _main_sequence_figure, "listing": _listing_figure,
             "torsion": _torsion_figure, "tension": _tension_figure, "tracking": _tracking_figure,
-            "twin": _twin_figure}
+            "twin": _twin_figure, "moving_head": _moving_head_figure}
 
 
 def _figures(report: Report, out: Path) -> dict[str, str]:
@@ -155,6 +176,7 @@ def _figures(report: Report, out: Path) -> dict[str, str]:
 _TITLES = {"bag": "Bag", "saccades": "Saccades", "main_sequence": "Main sequence", "listing": "Listing's plane",
            "final_error": "Final error", "torsion": "Torsion: plant truth vs vision",
            "tension": "Tension and slack", "tracking": "Command tracking", "twin": "Digital twin",
+           "moving_head": "Moving head: fused orientation and VOR",
            "timing": "Timing"}
 _SECTION_FIGURES = {"saccades": "speed"}
 

@@ -410,3 +410,39 @@ def test_the_bag_section_reports_the_plants_cable_routing(tmp_path, custom_data,
             bag.write("/diagnostics", int(T0 * 1e9), serialize_message(_diagnostics(
                 T0, "plant_sim", 0, {"mode": "lockstep", "pulleys": plant_says})))
     assert analyze(path).sections["bag"]["pulleys"] == routing
+
+
+def test_moving_head_fusion_errors_and_vor_gain_and_phase_are_what_was_planted(tmp_path):
+    """A bag of the sim_head graph's topics, synthesised: the head swings 5 deg at 1.5 Hz, the eye in the head
+    turns against it with a gain of 0.9 leading by 10 deg; the fused orientation is 0.02 deg off the truth,
+    vision 0.1 deg. eye-analyze's moving-head section gives those back, with its figure."""
+    path = tmp_path / "sim_head"
+    frequency, gain, lead = 1.5, 0.9, np.deg2rad(10.0)
+    with BagWriter(path, custom_data={"profile": "sim_head"}) as bag:
+        for topic in ("/head/orientation", "/eye/orientation", "/eye/fused/orientation", "/eye/vision/orientation"):
+            bag.add_topic(topic, "geometry_msgs/msg/QuaternionStamped")
+        for i, t in enumerate(np.arange(0.0, 2.0, 5e-3)):
+            moving = t >= 0.5
+            head_yaw = np.deg2rad(5.0) * np.sin(2 * np.pi * frequency * (t - 0.5)) if moving else 0.0
+            eye_yaw = -gain * np.deg2rad(5.0) * np.sin(2 * np.pi * frequency * (t - 0.5) + lead) if moving else 0.0
+            head = Rotation.from_euler("z", head_yaw)
+            eye = Rotation.from_euler("z", eye_yaw) * Rotation.from_euler("y", -0.1)
+            for topic, rotation in (("/head/orientation", head), ("/eye/orientation", eye),
+                                    ("/eye/fused/orientation", eye * Rotation.from_rotvec([0.0, 0.0, 3.4907e-4]))):
+                bag.write(topic, int((T0 + t) * 1e9), serialize_message(quaternion_msg(T0 + t, rotation)))
+            if i % 7 == 0:
+                vision = eye * Rotation.from_rotvec([np.deg2rad(0.1), 0.0, 0.0])
+                bag.write("/eye/vision/orientation", int((T0 + t) * 1e9),
+                          serialize_message(quaternion_msg(T0 + t, vision)))
+    report = analyze(path)
+    section = report.sections["moving_head"]
+    assert section["estimates"]["fused"]["error_deg"]["rms"] == pytest.approx(0.02, abs=1e-4)
+    assert section["estimates"]["vision"]["error_deg"]["max"] == pytest.approx(0.1, abs=1e-6)
+    vor = section["vor"]
+    assert vor["frequency_hz"] == pytest.approx(frequency, abs=0.5 / (2.0 - 0.5))   # one bin of the spectrum
+    assert vor["from_s"] == pytest.approx(T0 + 0.5, abs=0.01)
+    assert vor["gain"] == pytest.approx(gain, rel=0.01) and vor["phase_deg"] == pytest.approx(10.0, abs=1.0)
+    assert vor["head_amplitude_deg"] == pytest.approx(5.0, rel=0.01)
+    assert summary_lines(report.sections)[-1].startswith("moving head: fused RMS 0.020 deg")
+    files = write_report(report, tmp_path / "out")
+    assert (tmp_path / "out" / "moving_head.png").is_file() and "Moving head" in files["html"].read_text()
