@@ -35,11 +35,13 @@ def demo(tmp_path_factory):
     return out, run.stdout, json.loads((out / "demo.json").read_text())
 
 
-def test_demo_prints_where_things_are_and_six_summary_lines(demo):
+def test_demo_prints_where_things_are_and_eight_summary_lines(demo):
     out, stdout, document = demo
     assert str(out / "demo.json") in stdout
-    assert len(document["summary"]) == 6
-    assert document["summary"][-1].startswith("timing: six-cable lockstep") and "Nori lockstep" in document["summary"][-1]
+    assert len(document["summary"]) == 8
+    assert document["summary"][5].startswith("timing: six-cable lockstep") and "Nori lockstep" in document["summary"][5]
+    assert document["summary"][6].startswith("moving head (5 deg at 1 Hz, 2 s) orientation RMS deg")
+    assert document["summary"][7].startswith("VOR at 1 Hz: gain")
     for line in document["summary"]:
         assert line in stdout
     for report in ("report_six_cable", "report_nori"):
@@ -87,3 +89,14 @@ def test_bags_open_with_rosbags_and_with_the_mcap_reader(demo):
             summary = make_reader(stream).get_summary()
         channels = {channel.topic for channel in summary.channels.values()}
         assert "/eye/motor_states" in channels and "/eye/vision/orientation" in channels
+
+
+def test_the_moving_head_segment_fuses_better_than_either_sensor_and_the_vor_holds_the_gaze(demo):
+    """The demo's moving-head segment (issue 13): the fused orientation below gyro-only and vision-only in
+    fixation and in saccades, and the VOR's gain at 1 Hz within the human 0.9-1.0 widened by 0.05 (one
+    fitted cycle of a driven, noisy robot), as eye-plan vor's test holds it at 4 Hz."""
+    _, _, document = demo
+    fusion, vor = document["moving_head"]["fusion"], document["moving_head"]["vor"]
+    for phase in ("rms_fixation_deg", "rms_saccade_deg"):
+        assert fusion["fused"][phase] < fusion["gyro_only"][phase] and fusion["fused"][phase] < fusion["vision_only"][phase]
+    assert 0.85 < vor["gain"] < 1.05 and abs(vor["phase_deg"]) < 10.0

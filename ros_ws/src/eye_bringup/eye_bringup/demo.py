@@ -24,13 +24,22 @@ to a rosbag2 bag by the graph's ``recorder`` and analysed by :mod:`eye_bringup.a
 The programmes themselves (the walk's targets, the closed motor path, Nori's paths) are pure
 functions: :func:`eye_controller.targets.saccade_walk` and :mod:`eye_bringup.demo_programmes`.
 
+3. **The eye on a moving head** (issue 13), in process beside the two graphs (no graph: a lockstep
+   sim_head graph with the camera, fusion and the VOR runs far slower than real time here), on the
+   robot that differs from the models (stiffer cables, heavier globe, the BMI088s' drawn errors), the
+   head swinging ``--head-deg`` at 1 Hz on its neck: the orientation benchmark of
+   :func:`eye_vision.fusion_experiment.fusion_experiment` over ``--head-s`` (saccades and fixations;
+   gyro-only, vision-only and fused RMS against the plant's truth) and the VOR of
+   :func:`eye_controller.vor.vor_experiment` at 1 Hz over one cycle (gain and phase).
+
 Both graphs run in lockstep (:mod:`eye_plant_sim.lockstep`): the demo's conductor is a gate of
 the plant, so the figures are those of simulated time on any machine, however slow or loaded;
 ``--real-time`` runs them on the host's clock instead, and the analysis then says whether any
 node fell behind (its ``timing`` section and banner).
 
-Prints where the bags and reports are and the six-line summary of the analysis (main sequence,
-Listing's plane, final error, slack, vision error, timing), each node's CPU seconds per second
+Prints where the bags and reports are and the eight-line summary (the analysis's main sequence,
+Listing's plane, final error, slack, vision error, timing; the moving head's fused orientation and
+VOR), each node's CPU seconds per second
 and the real-time factor, and writes ``demo.json`` with every figure. Everything is on real DDS
 with real bags; nothing is mocked.
 """
@@ -533,6 +542,27 @@ def analyse(bag: str, out: Path) -> dict:
             "sections": report.sections}
 
 
+def run_head_segment(head_s: float, head_deg: float, seed: int = 0) -> dict:
+    """The moving-head segment (module doc, 3.), niced below the graphs; its figures and two summary lines."""
+    os.nice(10)
+    from eye_controller.vor import HUMAN_GAIN_RANGE, vor_experiment
+    from eye_description.head import load_head
+    from eye_plant_sim.head import HeadModel
+    from eye_plant_sim.head_motion import torque_for_amplitude
+    from eye_vision.fusion_experiment import fusion_experiment
+
+    began = time.monotonic()
+    torque = torque_for_amplitude(HeadModel.from_spec(load_head().head), math.radians(head_deg), 1.0)
+    fusion = fusion_experiment(head_s, seed=seed, head_torque_n_m=torque)
+    vor = vor_experiment((1.0,), head_amplitude_deg=head_deg, cycles=1.0, seed=seed)["frequencies"][0]
+    phases = " / ".join(f"{name.replace('_', ' ')} {fusion[name]['rms_fixation_deg']:.3f}, "
+                        f"{fusion[name]['rms_saccade_deg']:.3f}" for name in ("gyro_only", "vision_only", "fused"))
+    return {"fusion": fusion, "vor": vor, "wall_s": time.monotonic() - began, "summary": [
+        f"moving head ({head_deg:g} deg at 1 Hz, {head_s:g} s) orientation RMS deg, fixation, saccades: {phases}",
+        f"VOR at 1 Hz: gain {vor['gain']:.3f}, phase {vor['phase_deg']:+.1f} deg (human gain "
+        f"{HUMAN_GAIN_RANGE[0]}-{HUMAN_GAIN_RANGE[1]}), gaze error in the world RMS {vor['gaze_error_rms_deg']:.2f} deg"]}
+
+
 def _logger(began: float) -> Callable[[str], None]:
     def log(message: str) -> None:
         print(f"[eye-demo {time.monotonic() - began:5.1f} s] {message}", flush=True)
@@ -574,9 +604,14 @@ def main(argv: list[str] | None = None) -> int:
                         help="inverse paths (35) on Nori's eye")
     parser.add_argument("--amplitude-deg", type=float, default=defaults.amplitude_deg,
                         help="motor amplitude of Nori's paths, deg")
+    parser.add_argument("--head-s", type=float, default=2.0,
+                        help="simulated seconds of the moving-head orientation benchmark (> 1.5; 1 s at rest)")
+    parser.add_argument("--head-deg", type=float, default=5.0, help="the head's swing at 1 Hz, deg")
     parser.add_argument("--real-time", action="store_true",
                         help="run the graphs on the host's clock, not in lockstep (timing experiments)")
     args = parser.parse_args(argv)
+    if args.head_s <= 1.5 or not 0.0 < args.head_deg <= 20.0:
+        parser.error("--head-s must exceed 1.5 s and --head-deg be in (0, 20]")
     options = DemoOptions(out=args.out.resolve(), saccades=args.saccades, seed=args.seed, loop_cycles=args.loop_cycles,
                           cycles=args.cycles, inverse_cycles=args.inverse_cycles, amplitude_deg=args.amplitude_deg,
                           real_time=args.real_time)
@@ -587,14 +622,21 @@ def main(argv: list[str] | None = None) -> int:
     # The two runs are two graphs in two DDS domains, Nori's in a process of its own: each lockstep graph
     # waits on its messages most of the time, and the other uses the cores meanwhile.
     nori_domain = (int(os.environ.get("ROS_DOMAIN_ID", "0")) + 1) % 233
-    with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
+    spawn = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=1, mp_context=spawn) as pool, \
+            ProcessPoolExecutor(max_workers=1, mp_context=spawn) as head_pool:
+        head_run = head_pool.submit(run_head_segment, args.head_s, args.head_deg, args.seed)
         nori_run = pool.submit(_run_and_analyse, run_nori, options, nori_domain, began, "Nori's", "report_nori")
         six_cable = _run_and_analyse(run_six_cable, options, None, began, "the six-cable", "report_six_cable")
         nori = nori_run.result()
+        head = head_run.result()
+        log(f"moving-head segment took {head['wall_s']:.1f} s beside the graphs")
     both = lambda k: (f"six-cable {six_cable['analysis']['summary'][k].split(': ', 1)[1]}; "
                       f"Nori {nori['analysis']['summary'][k].split(': ', 1)[1]}")
-    summary = six_cable["analysis"]["summary"][:4] + [f"vision torsion error: {both(4)}", f"timing: {both(5)}"]
-    document = {"elapsed_s": time.monotonic() - began, "summary": summary, "six_cable": six_cable, "nori": nori}
+    summary = (six_cable["analysis"]["summary"][:4] + [f"vision torsion error: {both(4)}", f"timing: {both(5)}"]
+               + head["summary"])
+    document = {"elapsed_s": time.monotonic() - began, "summary": summary, "six_cable": six_cable, "nori": nori,
+                "moving_head": head}
     from eye_bringup.report import jsonable
 
     (options.out / "demo.json").write_text(json.dumps(jsonable(document), indent=1))
