@@ -6,6 +6,10 @@
 - subscribes ``eye/orientation`` (geometry_msgs/QuaternionStamped, frame ``head``): the eye in the head
   (on the robot remap it to ``eye/fused/orientation``); the newest one when the reflex starts is the gaze
   it holds in the world;
+- subscribes ``eye/gaze_target_world`` (geometry_msgs/Vector3Stamped, frame ``world``): a saccade on the
+  moving head to this gaze direction in the world as the reflex knows it (the head's frame when the
+  reflex started, carried by the head gyro), :meth:`~eye_controller.vor.GazeStabilizer.saccade_to`; the
+  reflex holds it there afterwards;
 - publishes ``eye/motor_commands`` (sensor_msgs/JointState, names MR…IO, positions = spindle goals in
   rad, the IMU sample's stamp) at the control rate, what the driver streams to the motors;
 - publishes ``/diagnostics``: updates, gazes outside the workspace, speed-limited periods, the bias,
@@ -14,8 +18,9 @@
 The reflex starts once calibrated and an eye orientation has come, when ``enabled`` (a runtime
 parameter; switching it on again restarts it at the eye's orientation then). A gaze beyond the
 workspace holds the last command (counted). Bad input (a non-finite rate, a stamp not after the
-previous, a non-unit or non-finite quaternion, a frame other than ``head``) is logged, counted and
-dropped; the node goes on.
+previous, a non-unit or non-finite quaternion, a frame other than ``head``; a world target that is
+zero, non-finite, in another frame, or comes before the reflex runs) is logged, counted and dropped;
+the node goes on.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ import math
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import QuaternionStamped
+from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -39,6 +44,7 @@ from sensor_msgs.msg import Imu, JointState
 from eye_description.description import load_description
 from eye_description.diagnostics import status
 from eye_description.frames import HEAD_FRAME, MUSCLES
+from eye_description.head import WORLD_FRAME
 from eye_description.node_main import spin_node
 from eye_description.parameters import declare
 from eye_description.rate_monitor import OK, WARN
@@ -69,7 +75,8 @@ class GazeStabilizerNode(Node):
         self.stabilizer = GazeStabilizer(PlantModels(load_description(with_camera=False)), config)
         self.enabled = bool(enabled)
         self.rejected = {"imu_non_finite": 0, "imu_time_backwards": 0, "orientation_invalid": 0,
-                         "start_outside_workspace": 0}
+                         "start_outside_workspace": 0, "target_invalid": 0, "target_not_running": 0}
+        self.saccades = 0
         self._calibration: list[np.ndarray] = []
         self._first_stamp_s: float | None = None
         self._last_stamp_s = -math.inf
@@ -81,6 +88,7 @@ class GazeStabilizerNode(Node):
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(Imu, "head/imu", self._on_head_imu, IMU_QOS)
         self.create_subscription(QuaternionStamped, "eye/orientation", self._on_orientation, 10)
+        self.create_subscription(Vector3Stamped, "eye/gaze_target_world", self._on_world_target, 10)
         self.add_on_set_parameters_callback(self._on_parameters)
         self.create_timer(diagnostics_period, self._publish_diagnostics)
 
@@ -101,6 +109,27 @@ class GazeStabilizerNode(Node):
                                    throttle_duration_sec=1.0)
             return
         self._eye = Rotation.from_quat(values).as_matrix()
+
+    def _on_world_target(self, message: Vector3Stamped) -> None:
+        direction = [message.vector.x, message.vector.y, message.vector.z]
+        if not self._running:
+            self.rejected["target_not_running"] += 1
+            self.get_logger().warn("dropped eye/gaze_target_world: the reflex is not running yet",
+                                   throttle_duration_sec=1.0)
+            return
+        if message.header.frame_id != WORLD_FRAME:
+            self.rejected["target_invalid"] += 1
+            self.get_logger().warn(f"dropped eye/gaze_target_world: frame {message.header.frame_id!r}, not "
+                                   f"{WORLD_FRAME!r}", throttle_duration_sec=1.0)
+            return
+        try:
+            amplitude = self.stabilizer.saccade_to(direction)
+        except ValueError as error:
+            self.rejected["target_invalid"] += 1
+            self.get_logger().warn(f"dropped eye/gaze_target_world: {error}", throttle_duration_sec=1.0)
+            return
+        self.saccades += 1
+        self.get_logger().info(f"saccade in the world: {math.degrees(amplitude):.1f} deg")
 
     def _on_head_imu(self, message: Imu) -> None:
         rate = np.array([message.angular_velocity.x, message.angular_velocity.y, message.angular_velocity.z])
@@ -147,7 +176,7 @@ class GazeStabilizerNode(Node):
                                                  "waiting for eye/orientation" if self._eye is None else
                                                  "disabled" if not self.enabled else "starting")
         level = OK if self._running and not counters.outside_workspace else WARN
-        values = {"state": state, "updates": counters.updates, "outside_workspace": counters.outside_workspace,
+        values = {"state": state, "updates": counters.updates, "saccades": self.saccades, "outside_workspace": counters.outside_workspace,
                   "speed_limited": counters.speed_limited,
                   "head_gyro_bias_rad_s": np.round(self.stabilizer.head_bias, 6).tolist(),
                   "lead_s": self.stabilizer.lead_s, "lead2_s2": self.stabilizer.lead2_s2,

@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import QuaternionStamped
+from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 from rclpy.time import Time
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Imu, JointState
@@ -84,8 +84,29 @@ def test_the_reflex_turns_the_eye_against_the_head_at_the_control_rate(ros_run, 
                     return {kv.key: kv.value for kv in status.values}
         return {}
 
+    # A saccade to 10 deg left in the world, the head held still from now on: the eye lands where that
+    # world direction is seen from the turned head (the held world gaze was the start's, primary position).
+    targets = ros_probe.publisher(Vector3Stamped, "eye/gaze_target_world")
+    ros_probe.wait(lambda: targets.get_subscription_count(), 60.0, "the node's world target subscription")
+    target = Vector3Stamped()
+    target.header.frame_id = "world"
+    targets.publish(target)                                   # a zero direction: refused
+    target.vector.x, target.vector.y = math.cos(math.radians(10.0)), math.sin(math.radians(10.0))
+    targets.publish(target)
+    ros_probe.wait(lambda: values().get("saccades") == "1", 60.0, "the saccade taken")
+    after = rest + turning + 2
+    for k in range(after, after + 120):                       # 0.3 s, the head still
+        imus.publish(imu(k * PERIOD_NS, BIAS))
+        if k % 10 == 0:
+            time.sleep(0.01)
+    ros_probe.wait(lambda: Time.from_msg(commands[-1].header.stamp).nanoseconds == (after + 118) * PERIOD_NS, 60.0,
+                   "the commands after the saccade")
+    landed = plant.equilibrium(Rotation.from_rotvec([0.0, 0.0, math.radians(10.0) - turned]), check_stability=False)
+    np.testing.assert_allclose(commands[-1].position, landed.command, atol=4e-3)
+
     ros_probe.wait(lambda: values().get("rejected.imu_non_finite") == "1", 60.0, "the diagnostics")
     counted = values()
     assert counted["state"] == "running"
     assert counted["rejected.imu_time_backwards"] == "1" and counted["rejected.orientation_invalid"] == "1"
+    assert counted["rejected.target_invalid"] == "1"
     assert node.process.poll() is None
