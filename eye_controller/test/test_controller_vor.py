@@ -113,7 +113,7 @@ def test_a_saccade_on_a_moving_head_lands_on_the_world_target_on_the_fused_orien
     0.2 deg RMS) and stays there while the head goes on turning."""
     from eye_controller.vor import world_saccade_experiment
 
-    report = world_saccade_experiment((10.0, 5.0), hold_s=0.4)
+    report = world_saccade_experiment((10.0, 5.0), hold_s=0.4, rest_s=0.3, saccade_after_s=0.2)
     assert report["landing_time_ms"] is not None and report["landing_time_ms"] < 250.0
     assert report["world_error_true_max_deg"] < 0.5 and report["world_error_fused_max_deg"] < 0.5
     assert report["outside_workspace"] == 0

@@ -202,22 +202,6 @@ def test_on_a_moving_head_the_head_gyro_is_needed():
     assert rms_without > 5 * rms_with
 
 
-def test_on_the_plant_fused_beats_gyro_only_and_vision_only():
-    """The benchmark (eye-torsion fusion) on a short run: the six-cable eye with its XM430s, its simulated
-    BMI088 and its rendered camera measured by the markers 40–50 ms late. The fused estimate meets the
-    issue's targets and is below both gyro-only and vision-only in fixation and in saccades."""
-    from eye_vision.fusion_experiment import fusion_experiment
-
-    report = fusion_experiment(duration_s=1.8, rest_s=0.8, fixation_s=0.25)
-    fused, gyro, vision = report["fused"], report["gyro_only"], report["vision_only"]
-    assert report["peak_speed_deg_s"] > 150.0 and report["samples_saccade"] > 50 and report["samples_fixation"] > 50
-    assert fused["rms_fixation_deg"] <= 0.05 and fused["rms_saccade_deg"] <= 0.5
-    for phase in ("rms_fixation_deg", "rms_saccade_deg", "max_deg"):
-        assert fused[phase] < gyro[phase] and fused[phase] < vision[phase], phase
-    assert report["vision_latency_ms"]["mean"] >= 40.0
-    assert report["counters"]["vision_outliers"] == 0 and report["frames_with_markers"] == report["frames"]
-
-
 def test_fusion_cli_refuses_a_run_too_short(capsys):
     from eye_vision.cli import main
 

@@ -421,7 +421,7 @@ def test_moving_head_fusion_errors_and_vor_gain_and_phase_are_what_was_planted(t
     with BagWriter(path, custom_data={"profile": "sim_head"}) as bag:
         for topic in ("/head/orientation", "/eye/orientation", "/eye/fused/orientation", "/eye/vision/orientation"):
             bag.add_topic(topic, "geometry_msgs/msg/QuaternionStamped")
-        for i, t in enumerate(np.arange(0.0, 2.0, 5e-3)):
+        for i, t in enumerate(np.arange(0.0, 2.0, 1e-2)):
             moving = t >= 0.5
             head_yaw = np.deg2rad(5.0) * np.sin(2 * np.pi * frequency * (t - 0.5)) if moving else 0.0
             eye_yaw = -gain * np.deg2rad(5.0) * np.sin(2 * np.pi * frequency * (t - 0.5) + lead) if moving else 0.0
@@ -430,7 +430,7 @@ def test_moving_head_fusion_errors_and_vor_gain_and_phase_are_what_was_planted(t
             for topic, rotation in (("/head/orientation", head), ("/eye/orientation", eye),
                                     ("/eye/fused/orientation", eye * Rotation.from_rotvec([0.0, 0.0, 3.4907e-4]))):
                 bag.write(topic, int((T0 + t) * 1e9), serialize_message(quaternion_msg(T0 + t, rotation)))
-            if i % 7 == 0:
+            if i % 3 == 0:
                 vision = eye * Rotation.from_rotvec([np.deg2rad(0.1), 0.0, 0.0])
                 bag.write("/eye/vision/orientation", int((T0 + t) * 1e9),
                           serialize_message(quaternion_msg(T0 + t, vision)))
@@ -440,7 +440,7 @@ def test_moving_head_fusion_errors_and_vor_gain_and_phase_are_what_was_planted(t
     assert section["estimates"]["vision"]["error_deg"]["max"] == pytest.approx(0.1, abs=1e-6)
     vor = section["vor"]
     assert vor["frequency_hz"] == pytest.approx(frequency, abs=0.5 / (2.0 - 0.5))   # one bin of the spectrum
-    assert vor["from_s"] == pytest.approx(T0 + 0.5, abs=0.01)
+    assert vor["from_s"] == pytest.approx(T0 + 0.5, abs=0.0105)             # within one 10 ms sample
     assert vor["gain"] == pytest.approx(gain, rel=0.01) and vor["phase_deg"] == pytest.approx(10.0, abs=1.0)
     assert vor["head_amplitude_deg"] == pytest.approx(5.0, rel=0.01)
     assert summary_lines(report.sections)[-1].startswith("moving head: fused RMS 0.020 deg")
