@@ -92,11 +92,20 @@ def test_bags_open_with_rosbags_and_with_the_mcap_reader(demo):
 
 
 def test_the_moving_head_segment_fuses_better_than_either_sensor_and_the_vor_holds_the_gaze(demo):
-    """The demo's moving-head segment (issue 13): the fused orientation below gyro-only and vision-only in
-    fixation and in saccades, and the VOR's gain at 1 Hz within the human 0.9-1.0 widened by 0.05 (one
-    fitted cycle of a driven, noisy robot), as eye-plan vor's test holds it at 4 Hz."""
+    """The demo's moving-head segment (issue 13), the orientation benchmark (eye-torsion fusion) on the
+    six-cable eye with its XM430s on a head swinging 5 deg at 1 Hz, its simulated BMI088s and its rendered
+    camera measured by the markers 40-50 ms late: the fused estimate meets the issue's targets (RMS <= 0.05
+    deg in fixation, <= 0.5 deg in saccades) and is below both gyro-only and vision-only in fixation, in
+    saccades and at its worst; the VOR's gain at 1 Hz within the human 0.9-1.0 widened by 0.05 (one fitted
+    cycle of a driven, noisy robot), as eye-plan vor's test holds it at 4 Hz."""
     _, _, document = demo
     fusion, vor = document["moving_head"]["fusion"], document["moving_head"]["vor"]
-    for phase in ("rms_fixation_deg", "rms_saccade_deg"):
-        assert fusion["fused"][phase] < fusion["gyro_only"][phase] and fusion["fused"][phase] < fusion["vision_only"][phase]
+    fused, gyro, vision = fusion["fused"], fusion["gyro_only"], fusion["vision_only"]
+    assert fusion["head_free"] and fusion["peak_speed_deg_s"] > 150.0
+    assert fusion["samples_saccade"] > 50 and fusion["samples_fixation"] > 50
+    assert fused["rms_fixation_deg"] <= 0.05 and fused["rms_saccade_deg"] <= 0.5
+    for phase in ("rms_fixation_deg", "rms_saccade_deg", "max_deg"):
+        assert fused[phase] < gyro[phase] and fused[phase] < vision[phase], phase
+    assert fusion["vision_latency_ms"]["mean"] >= 40.0
+    assert fusion["counters"]["vision_outliers"] == 0 and fusion["frames_with_markers"] == fusion["frames"]
     assert 0.85 < vor["gain"] < 1.05 and abs(vor["phase_deg"]) < 10.0
