@@ -543,8 +543,7 @@ def analyse(bag: str, out: Path) -> dict:
 
 
 def run_head_segment(head_s: float, head_deg: float, seed: int = 0) -> dict:
-    """The moving-head segment (module doc, 3.), niced below the graphs; its figures and two summary lines."""
-    os.nice(10)
+    """The moving-head segment (module doc, 3.): its figures and two summary lines."""
     from eye_controller.vor import HUMAN_GAIN_RANGE, vor_experiment
     from eye_description.head import load_head
     from eye_plant_sim.head import HeadModel
