@@ -542,8 +542,10 @@ def analyse(bag: str, out: Path) -> dict:
             "sections": report.sections}
 
 
-def run_head_segment(head_s: float, head_deg: float, seed: int = 0) -> dict:
-    """The moving-head segment (module doc, 3.): its figures and two summary lines."""
+def run_head_segment(head_s: float, head_deg: float, seed: int = 0, niceness: int = 0) -> dict:
+    """The moving-head segment (module doc, 3.), ``niceness`` below the graphs: its figures and two summary
+    lines."""
+    os.nice(niceness)
     from eye_controller.vor import HUMAN_GAIN_RANGE, vor_experiment
     from eye_description.head import load_head
     from eye_plant_sim.head import HeadModel
@@ -606,6 +608,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--head-s", type=float, default=2.0,
                         help="simulated seconds of the moving-head orientation benchmark (> 1.5; 1 s at rest)")
     parser.add_argument("--head-deg", type=float, default=5.0, help="the head's swing at 1 Hz, deg")
+    parser.add_argument("--head-nice", type=int, default=10, choices=range(0, 20), metavar="N",
+                        help="the moving-head segment's niceness: it takes the CPU the graphs leave (default 10; "
+                             "0 when the graphs are shorter than it)")
     parser.add_argument("--real-time", action="store_true",
                         help="run the graphs on the host's clock, not in lockstep (timing experiments)")
     args = parser.parse_args(argv)
@@ -624,7 +629,7 @@ def main(argv: list[str] | None = None) -> int:
     spawn = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=1, mp_context=spawn) as pool, \
             ProcessPoolExecutor(max_workers=1, mp_context=spawn) as head_pool:
-        head_run = head_pool.submit(run_head_segment, args.head_s, args.head_deg, args.seed)
+        head_run = head_pool.submit(run_head_segment, args.head_s, args.head_deg, args.seed, args.head_nice)
         nori_run = pool.submit(_run_and_analyse, run_nori, options, nori_domain, began, "Nori's", "report_nori")
         six_cable = _run_and_analyse(run_six_cable, options, None, began, "the six-cable", "report_six_cable")
         nori = nori_run.result()
