@@ -75,3 +75,12 @@ def test_series_json_reports_both_phases_and_refuses_with_a_reason():
     assert larger["deceleration_ms"] > small["deceleration_ms"]
     # Adduction past about 27 deg is outside this eye's workspace (the wrapped LR slips over the globe).
     assert beyond["accepted"] is False and beyond["reason"] == "outside_workspace" and beyond["detail"]
+
+
+def test_vor_refuses_a_frequency_out_of_range(capsys):
+    """In process (argparse's exit 2); the experiment's JSON is checked by test_controller_vor."""
+    from eye_controller.cli import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["vor", "--freq", "0", "--json"])
+    assert exit_info.value.code == 2 and "vor needs --freq" in capsys.readouterr().err
