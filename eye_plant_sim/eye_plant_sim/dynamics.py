@@ -243,23 +243,6 @@ def step(model: EyeModel, rotation: np.ndarray, omega: np.ndarray, spindle_rad: 
     return so3.rkmk4_step(rotation, omega, rates, dt_s)
 
 
-def _exp_floats(x: float, y: float, z: float) -> list[list[float]]:
-    """Rodrigues' formula on plain floats (the single-eye fast path of :func:`so3.exp`)."""
-    a, b = so3.rodrigues_coefficients(x * x + y * y + z * z)
-    return [[1.0 - b * (y * y + z * z), -a * z + b * x * y, a * y + b * x * z],
-            [a * z + b * x * y, 1.0 - b * (x * x + z * z), -a * x + b * y * z],
-            [-a * y + b * x * z, a * x + b * y * z, 1.0 - b * (x * x + y * y)]]
-
-
-def _jr_inverse_floats(px, py, pz, vx, vy, vz):
-    """``J_r(φ)^{-1} v`` on plain floats (the single-eye fast path of :func:`so3.right_jacobian_inverse_apply`)."""
-    coefficient = so3.right_jacobian_inverse_coefficient(px * px + py * py + pz * pz)
-    cx, cy, cz = py * vz - pz * vy, pz * vx - px * vz, px * vy - py * vx
-    return (vx + 0.5 * cx + coefficient * (py * cz - pz * cy),
-            vy + 0.5 * cy + coefficient * (pz * cx - px * cz),
-            vz + 0.5 * cz + coefficient * (px * cy - py * cx))
-
-
 #: I, the three generators [e_k]× and their products [e_k]×[e_l]×: exp(θ^) = I + a Σ θ_k [e_k]× + b Σ θ_k θ_l [e_k]×[e_l]×.
 _EXP_BASIS = np.concatenate([np.eye(3)[None], so3.hat(np.eye(3)),
                              np.einsum("kij,ljm->klim", so3.hat(np.eye(3)), so3.hat(np.eye(3))).reshape(9, 3, 3)])
@@ -372,17 +355,17 @@ class SingleEyeStepper:
         (a1x, a1y, a1z), stretch = self.acceleration(features[0], wx, wy, wz, offset, rotation)
         o2 = (wx + h2 * a1x, wy + h2 * a1y, wz + h2 * a1z)
         t2 = (h2 * wx, h2 * wy, h2 * wz)
-        k2 = _jr_inverse_floats(*t2, *o2)
+        k2 = so3.right_jacobian_inverse_apply_floats(*t2, *o2)
         linear, stage_rotation = stage(*t2)
         (a2x, a2y, a2z), _ = self.acceleration(linear, *o2, offset, stage_rotation)
         o3 = (wx + h2 * a2x, wy + h2 * a2y, wz + h2 * a2z)
         t3 = (h2 * k2[0], h2 * k2[1], h2 * k2[2])
-        k3 = _jr_inverse_floats(*t3, *o3)
+        k3 = so3.right_jacobian_inverse_apply_floats(*t3, *o3)
         linear, stage_rotation = stage(*t3)
         (a3x, a3y, a3z), _ = self.acceleration(linear, *o3, offset, stage_rotation)
         o4 = (wx + dt_s * a3x, wy + dt_s * a3y, wz + dt_s * a3z)
         t4 = (dt_s * k3[0], dt_s * k3[1], dt_s * k3[2])
-        k4 = _jr_inverse_floats(*t4, *o4)
+        k4 = so3.right_jacobian_inverse_apply_floats(*t4, *o4)
         linear, stage_rotation = stage(*t4)
         (a4x, a4y, a4z), _ = self.acceleration(linear, *o4, offset, stage_rotation)
         h6 = dt_s / 6.0
@@ -390,7 +373,7 @@ class SingleEyeStepper:
                  h6 * (wz + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]))
         new_omega = (wx + h6 * (a1x + 2.0 * a2x + 2.0 * a3x + a4x), wy + h6 * (a1y + 2.0 * a2y + 2.0 * a3y + a4y),
                      wz + h6 * (a1z + 2.0 * a2z + 2.0 * a3z + a4z))
-        return rotation @ _exp_floats(*theta), new_omega, stretch
+        return rotation @ so3.exp_floats(*theta), new_omega, stretch
 
 
 @dataclass

@@ -45,7 +45,7 @@ from eye_description.description import MotorSpec
 from eye_description.head import HeadSpec
 
 from . import so3
-from .dynamics import EyeModel, SingleEyeStepper, _exp_floats, _jr_inverse_floats
+from .dynamics import EyeModel, SingleEyeStepper
 from .linearize import LinearModel, torque_jacobians
 from .motor import MotorBank, OperatingMode
 from .equilibrium import StaticEquilibrium
@@ -233,29 +233,29 @@ class CoupledStepper:
         h2 = 0.5 * dt_s
 
         def stage(te, th, oe, oh):
-            stage_eye = re @ _exp_floats(*te) if te is not None else re
-            stage_head = (rh @ _exp_floats(*th) if th is not None else rh) if free else rh
+            stage_eye = re @ so3.exp_floats(*te) if te is not None else re
+            stage_head = (rh @ so3.exp_floats(*th) if th is not None else rh) if free else rh
             return self._accelerations(stage_eye, stage_head, oe, oh, offset, torque)
 
         ae1, ah1 = stage(None, None, we, wh)
         oe2, oh2 = _axpy(we, h2, ae1), _axpy(wh, h2, ah1)
         te2, th2 = _scale(h2, we), _scale(h2, wh)
-        ke2, kh2 = _jr_inverse_floats(*te2, *oe2), _jr_inverse_floats(*th2, *oh2)
+        ke2, kh2 = so3.right_jacobian_inverse_apply_floats(*te2, *oe2), so3.right_jacobian_inverse_apply_floats(*th2, *oh2)
         ae2, ah2 = stage(te2, th2, oe2, oh2)
         oe3, oh3 = _axpy(we, h2, ae2), _axpy(wh, h2, ah2)
         te3, th3 = _scale(h2, ke2), _scale(h2, kh2)
-        ke3, kh3 = _jr_inverse_floats(*te3, *oe3), _jr_inverse_floats(*th3, *oh3)
+        ke3, kh3 = so3.right_jacobian_inverse_apply_floats(*te3, *oe3), so3.right_jacobian_inverse_apply_floats(*th3, *oh3)
         ae3, ah3 = stage(te3, th3, oe3, oh3)
         oe4, oh4 = _axpy(we, dt_s, ae3), _axpy(wh, dt_s, ah3)
         te4, th4 = _scale(dt_s, ke3), _scale(dt_s, kh3)
-        ke4, kh4 = _jr_inverse_floats(*te4, *oe4), _jr_inverse_floats(*th4, *oh4)
+        ke4, kh4 = so3.right_jacobian_inverse_apply_floats(*te4, *oe4), so3.right_jacobian_inverse_apply_floats(*th4, *oh4)
         ae4, ah4 = stage(te4, th4, oe4, oh4)
         h6 = dt_s / 6.0
-        eye_world = re @ _exp_floats(*_rk_sum(h6, we, ke2, ke3, ke4))
+        eye_world = re @ so3.exp_floats(*_rk_sum(h6, we, ke2, ke3, ke4))
         eye_omega = np.array(_rk_sum(h6, ae1, ae2, ae3, ae4)) + state.eye_omega
         if not free:
             return EyeHeadState(eye_world, rh, eye_omega, state.head_omega)
-        head_world = rh @ _exp_floats(*_rk_sum(h6, wh, kh2, kh3, kh4))
+        head_world = rh @ so3.exp_floats(*_rk_sum(h6, wh, kh2, kh3, kh4))
         head_omega = np.array(_rk_sum(h6, ah1, ah2, ah3, ah4)) + state.head_omega
         return EyeHeadState(eye_world, head_world, eye_omega, head_omega)
 
@@ -285,7 +285,7 @@ class CoupledStepper:
         # Head: τ_applied + τ_neck − R τ_int − ωₕ × Iₕ ωₕ, τ_neck = −J_r(φ)⁻ᵀ K φ − Dₙ ωₕ
         phi = _log_floats(head_world.tolist())
         spring = _matvec(self._k, phi)
-        neck = _jr_inverse_floats(-phi[0], -phi[1], -phi[2], *spring)   # J_r(φ)⁻ᵀ v = J_r(−φ)⁻¹ v
+        neck = so3.right_jacobian_inverse_apply_floats(-phi[0], -phi[1], -phi[2], *spring)   # J_r(φ)⁻ᵀ v = J_r(−φ)⁻¹ v
         hx = torque[0] - neck[0] - self._dn * ox - (r00 * tx + r01 * ty + r02 * tz)
         hy = torque[1] - neck[1] - self._dn * oy - (r10 * tx + r11 * ty + r12 * tz)
         hz = torque[2] - neck[2] - self._dn * oz - (r20 * tx + r21 * ty + r22 * tz)

@@ -206,3 +206,21 @@ def rkmk4_step(rotation: np.ndarray, state: np.ndarray | None, rates: Rates, dt_
 
 def _stepped(state: np.ndarray | None, dt_s: float, rate: np.ndarray | None) -> np.ndarray | None:
     return None if state is None else state + dt_s * rate
+
+
+def exp_floats(x: float, y: float, z: float) -> list[list[float]]:
+    """Rodrigues' formula on plain floats (one rotation's fast path of :func:`exp`, no numpy overhead)."""
+    a, b = rodrigues_coefficients(x * x + y * y + z * z)
+    return [[1.0 - b * (y * y + z * z), -a * z + b * x * y, a * y + b * x * z],
+            [a * z + b * x * y, 1.0 - b * (x * x + z * z), -a * x + b * y * z],
+            [-a * y + b * x * z, a * x + b * y * z, 1.0 - b * (x * x + y * y)]]
+
+
+def right_jacobian_inverse_apply_floats(px, py, pz, vx, vy, vz):
+    """``J_r(φ)^{-1} v`` on plain floats (one vector's fast path of :func:`right_jacobian_inverse_apply`,
+    no numpy overhead)."""
+    coefficient = right_jacobian_inverse_coefficient(px * px + py * py + pz * pz)
+    cx, cy, cz = py * vz - pz * vy, pz * vx - px * vz, px * vy - py * vx
+    return (vx + 0.5 * cx + coefficient * (py * cz - pz * cy),
+            vy + 0.5 * cy + coefficient * (pz * cx - px * cz),
+            vz + 0.5 * cz + coefficient * (px * cy - py * cx))

@@ -69,7 +69,6 @@ import numpy as np
 
 from eye_description.head import ImuSpec
 from eye_plant_sim import so3
-from eye_plant_sim.dynamics import _exp_floats   # Rodrigues on plain floats, the fast path of so3.exp
 
 #: The vision orientation's 1-sigma error per axis assumed by default (rad): the marker estimator's
 #: worst per-axis error over ±30° with the fixed centre is 0.013° (README, measured), taken ×2 for the
@@ -282,7 +281,7 @@ class OrientationFilter:
         relative = eye_rate
         ex, ey, ez = eye_rate.tolist()
         transition = self._transition           # identity outside the rows of δθ, rewritten here
-        transition[0:3, 0:3] = _exp_floats(-dt * ex, -dt * ey, -dt * ez)
+        transition[0:3, 0:3] = so3.exp_floats(-dt * ex, -dt * ey, -dt * ez)
         transition[self._bias_rows, self._bias_columns] = -dt
         transition[self._scale_rows, self._scale_columns] = (-dt * corrected)[self._scale_pick]
         angle_noise = n.gyro_noise_density_rad_s_rt_hz ** 2
@@ -297,7 +296,7 @@ class OrientationFilter:
         covariance[self._diagonal] += (angle_noise * dt) * self._angle_mask + (
             n.gyro_bias_drift_rad_s_rt_s ** 2 * dt) * self._bias_mask
         rx, ry, rz = relative.tolist()
-        return _State(state.rotation @ _exp_floats(dt * rx, dt * ry, dt * rz), state.eye_bias, state.gyro_errors,
+        return _State(state.rotation @ so3.exp_floats(dt * rx, dt * ry, dt * rz), state.eye_bias, state.gyro_errors,
                       state.head_bias, covariance, state.outliers_in_a_row)
 
     def _corrected(self, state: _State, measured: np.ndarray) -> tuple[_State, bool]:
@@ -314,7 +313,7 @@ class OrientationFilter:
         keep[:, 0:3] -= gain
         covariance = keep @ p @ keep.T + self.noise.vision_sigma_rad ** 2 * gain @ gain.T
         head_bias = state.head_bias + correction[15:18] if self.head_gyro else state.head_bias
-        return _State(state.rotation @ _exp_floats(*correction[0:3]), state.eye_bias + correction[3:6],
+        return _State(state.rotation @ so3.exp_floats(*correction[0:3]), state.eye_bias + correction[3:6],
                       state.gyro_errors + correction[6:15].reshape(3, 3), head_bias,
                       0.5 * (covariance + covariance.T)), True
 
