@@ -224,3 +224,25 @@ def right_jacobian_inverse_apply_floats(px, py, pz, vx, vy, vz):
     return (vx + 0.5 * cx + coefficient * (py * cz - pz * cy),
             vy + 0.5 * cy + coefficient * (pz * cx - px * cz),
             vz + 0.5 * cz + coefficient * (px * cy - py * cx))
+
+
+#: Above this angle, rad, :func:`log_floats` hands over to :func:`log`: near π the axis is ill-conditioned in
+#: the antisymmetric part alone.
+LOG_FLOATS_MAX_ANGLE_RAD = 3.0
+
+
+def log_floats(rotation) -> np.ndarray:
+    """Rotation vector of one rotation matrix (3×3, orthonormal), the fast path of :func:`log` for small angles.
+
+    ``θ = atan2(|w|, (tr R − 1) / 2)`` with ``w = vee(R − Rᵀ) / 2 = sin θ · axis``, so the vector is ``w θ / sin θ``;
+    angles above :data:`LOG_FLOATS_MAX_ANGLE_RAD` go to :func:`log`. ``log`` goes through scipy's
+    ``Rotation.from_matrix``, whose orthogonalisation costs a few hundred microseconds per call.
+    """
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(rotation, dtype=float).tolist()
+    wx, wy, wz = 0.5 * (r21 - r12), 0.5 * (r02 - r20), 0.5 * (r10 - r01)
+    sine = math.sqrt(wx * wx + wy * wy + wz * wz)
+    angle = math.atan2(sine, 0.5 * (r00 + r11 + r22 - 1.0))
+    if angle > LOG_FLOATS_MAX_ANGLE_RAD:
+        return log(np.asarray(rotation, dtype=float))
+    scale = angle / sine if sine > 1e-8 else 1.0 + sine * sine / 6.0
+    return np.array([wx * scale, wy * scale, wz * scale])

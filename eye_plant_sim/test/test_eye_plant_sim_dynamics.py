@@ -224,3 +224,18 @@ def test_float_and_array_coefficients_agree_and_follow_their_series_across_the_s
     small = angles < 1e-3
     theta2 = angles[small, None] ** 2
     np.testing.assert_allclose(arrays[small] * theta2, series(angles[small] ** 2) * theta2, rtol=0.0, atol=1e-15)
+
+
+def test_log_floats_is_scipys_rotation_vector_from_zero_to_pi():
+    """The fast path agrees with ``Rotation.as_rotvec`` for angles from 1e-12 rad to just below π (above
+    LOG_FLOATS_MAX_ANGLE_RAD it hands over to :func:`so3.log`), and inverts :func:`so3.exp`."""
+    rng = np.random.default_rng(3)
+    axes = rng.normal(size=(60, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    angles = np.concatenate([np.geomspace(1e-12, 1.0, 30), np.linspace(1.0, math.pi - 1e-6, 30)])
+    for vector in axes * angles[:, None]:
+        matrix = so3.exp(vector)
+        got = so3.log_floats(matrix)
+        assert np.allclose(got, Rotation.from_matrix(matrix).as_rotvec(), rtol=0.0, atol=1e-12)
+        if np.linalg.norm(vector) <= so3.LOG_FLOATS_MAX_ANGLE_RAD:   # its own formula, not the hand-over
+            assert np.allclose(got, vector, rtol=0.0, atol=1e-12)

@@ -184,13 +184,6 @@ class OrientationFilter:
         self._bias_rows, self._bias_columns = np.arange(3), np.arange(3, 6)
         self._scale_rows = np.repeat(np.arange(3), 3)
         self._scale_columns = np.arange(6, 15)
-        self._scale_pick = np.tile(np.arange(3), 3)
-        self._diagonal = np.diag_indices(self.dimension)
-        self._angle_mask = np.zeros(self.dimension)
-        self._angle_mask[0:3] = 1.0
-        self._bias_mask = np.zeros(self.dimension)
-        self._bias_mask[3:6] = 1.0
-        self._bias_mask[15:] = 1.0
 
     # -- inputs -------------------------------------------------------------------------------------------
     def add_imu(self, stamp_s: float, eye_gyro, head_gyro=None) -> FusedOrientation | None:
@@ -275,32 +268,47 @@ class OrientationFilter:
         return _State(rotation.copy(), np.zeros(3), np.zeros((3, 3)), np.zeros(3), np.diag(variances))
 
     def _predicted(self, state: _State, eye_gyro: np.ndarray, head_gyro: np.ndarray, dt: float) -> _State:
+        """The state after ``dt`` of the interval's rates. Called once per IMU sample and again for each sample a
+        late vision orientation re-runs (``_replay``), so the 3-vector algebra is on plain floats: numpy's
+        per-call overhead, not arithmetic, is what a step costs."""
         n = self.noise
-        corrected = eye_gyro - state.eye_bias
-        eye_rate = corrected - state.gyro_errors @ corrected
-        relative = eye_rate
-        ex, ey, ez = eye_rate.tolist()
+        cx, cy, cz = (eye_gyro - state.eye_bias).tolist()
+        (e00, e01, e02), (e10, e11, e12), (e20, e21, e22) = state.gyro_errors.tolist()
+        ex = cx - (e00 * cx + e01 * cy + e02 * cz)
+        ey = cy - (e10 * cx + e11 * cy + e12 * cz)
+        ez = cz - (e20 * cx + e21 * cy + e22 * cz)
+        rx, ry, rz = ex, ey, ez                  # the eye's rate in the head
         transition = self._transition           # identity outside the rows of δθ, rewritten here
         transition[0:3, 0:3] = so3.exp_floats(-dt * ex, -dt * ey, -dt * ez)
         transition[self._bias_rows, self._bias_columns] = -dt
-        transition[self._scale_rows, self._scale_columns] = (-dt * corrected)[self._scale_pick]
+        transition[self._scale_rows, self._scale_columns] = [-dt * cx, -dt * cy, -dt * cz] * 3
         angle_noise = n.gyro_noise_density_rad_s_rt_hz ** 2
         if self.head_gyro:
             transpose = state.rotation.T
             head_rate = head_gyro - state.head_bias
-            relative = eye_rate - transpose @ head_rate
+            hx, hy, hz = (transpose @ head_rate).tolist()
+            rx, ry, rz = ex - hx, ey - hy, ez - hz
             transition[0:3, 15:18] = dt * transpose
             angle_noise += (n.gyro_noise_density_rad_s_rt_hz ** 2
                             + n.gyro_scale_error ** 2 * float(head_rate @ head_rate) * n.scale_error_correlation_s)
         covariance = transition @ state.covariance @ transition.T
-        covariance[self._diagonal] += (angle_noise * dt) * self._angle_mask + (
-            n.gyro_bias_drift_rad_s_rt_s ** 2 * dt) * self._bias_mask
-        rx, ry, rz = relative.tolist()
-        return _State(state.rotation @ so3.exp_floats(dt * rx, dt * ry, dt * rz), state.eye_bias, state.gyro_errors,
-                      state.head_bias, covariance, state.outliers_in_a_row)
+        diagonal = covariance.reshape(-1)[::self.dimension + 1]   # a view
+        diagonal[0:3] += angle_noise * dt
+        diagonal[3:6] += n.gyro_bias_drift_rad_s_rt_s ** 2 * dt
+        diagonal[15:] += n.gyro_bias_drift_rad_s_rt_s ** 2 * dt
+        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = state.rotation.tolist()
+        (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = so3.exp_floats(dt * rx, dt * ry, dt * rz)
+        rotation = np.array([[a00 * b00 + a01 * b10 + a02 * b20, a00 * b01 + a01 * b11 + a02 * b21,
+                              a00 * b02 + a01 * b12 + a02 * b22],
+                             [a10 * b00 + a11 * b10 + a12 * b20, a10 * b01 + a11 * b11 + a12 * b21,
+                              a10 * b02 + a11 * b12 + a12 * b22],
+                             [a20 * b00 + a21 * b10 + a22 * b20, a20 * b01 + a21 * b11 + a22 * b21,
+                              a20 * b02 + a21 * b12 + a22 * b22]])
+        return _State(rotation, state.eye_bias, state.gyro_errors, state.head_bias, covariance,
+                      state.outliers_in_a_row)
 
     def _corrected(self, state: _State, measured: np.ndarray) -> tuple[_State, bool]:
-        residual = so3.log(state.rotation.T @ measured)
+        residual = so3.log_floats(state.rotation.T @ measured)
         p = state.covariance
         innovation = p[0:3, 0:3] + self.noise.vision_sigma_rad ** 2 * np.eye(3)
         inverse = np.linalg.inv(innovation)
