@@ -129,3 +129,12 @@ def test_closed_loop_batch_corrects_the_misses_adapts_and_keeps_every_cable_taut
     assert result["within_acceptance_fraction"] == np.mean(final <= 0.3)
     # The margins: no cable below the minimum tension in any sample of either saccade.
     assert result["slack_events"] == 0
+
+
+def test_vor_refuses_a_frequency_out_of_range(capsys):
+    """In process (argparse's exit 2); the experiment's JSON is checked by test_controller_vor."""
+    from eye_controller.cli import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["vor", "--freq", "0", "--json"])
+    assert exit_info.value.code == 2 and "vor needs --freq" in capsys.readouterr().err
