@@ -28,7 +28,9 @@ from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
 from eye_controller.blas import limit_to_one_thread
-from eye_controller.execution import SETTLE_S, ExecutedRun, NonlinearPlant
+from eye_controller.closed_loop import (CORRECTION_THRESHOLD_RAD, AimAdaptation, corrected_aim, miss_rad,
+                                       needs_correction, plausible)
+from eye_controller.execution import SETTLE_S, ExecutedRun, NonlinearPlant, PlantBatch
 from eye_controller.oculometrics import fit_duration, fit_peak_velocity, profile_shape
 from eye_controller.optimal_control import CostWeights
 from eye_controller.planner import PlannerConfig, SaccadePlan, SaccadePlanner
@@ -37,7 +39,9 @@ from eye_controller.qp import SOLVERS
 from eye_controller.statistics import SaccadeRun, batch_statistics
 from eye_controller.targets import TorsionRule, direction_from_angles, random_saccades, saccade_walk
 from eye_description.cli_output import print_result
-from eye_description.description import PULLEY_MODELS, load_description, with_pulleys
+from eye_description.description import PULLEY_MODELS, with_pulleys
+from eye_description.fields import DescriptionError
+from eye_plant_sim.robot import load_robot_description
 from eye_description.frames import MUSCLES, as_gaze_angles, gaze_direction, torsion_from_listing
 
 #: The amplitudes of the thesis's skewness series (paper 001 Fig. 12), deg.
@@ -49,14 +53,42 @@ SERIES_DIRECTIONS = {"right": ((-1.0, 0.0), "LR", "MR"), "left": ((1.0, 0.0), "M
                      "up": ((0.0, 1.0), "SR", "IR"), "down": ((0.0, -1.0), "IR", "SR")}
 #: After the plan's last command, when the tensions count as the held step, s.
 HOLD_AFTER_S = 0.2
+#: The planner's tension floor of its target equilibria above the minimum, N (PlantModels' default).
+EQUILIBRIUM_MARGIN_N = 0.5
 
 
 def _planner(args) -> SaccadePlanner:
     weights = CostWeights(**{name: getattr(args, name) for name in CostWeights.__dataclass_fields__
                              if getattr(args, name, None) is not None})
-    config = PlannerConfig(weights=weights, torsion=TorsionRule(mode=args.torsion), solver=args.solver)
-    description = with_pulleys(load_description(), args.pulleys, args.pulley_muscles)
-    return SaccadePlanner(PlantModels(description), config)
+    margin = getattr(args, "margin_n", 0.0)
+    config = PlannerConfig(weights=weights, torsion=TorsionRule(mode=args.torsion), solver=args.solver,
+                           tension_margin_n=PlannerConfig.tension_margin_n + margin)
+    return SaccadePlanner(PlantModels(model_description(args), equilibrium_margin_n=EQUILIBRIUM_MARGIN_N + margin,
+                                      uncertainty_z=getattr(args, "uncertainty_z", 0.0)), config)
+
+
+# -- the robot and the model (issue 11) ----------------------------------------------------------------
+def _routed(args, calibration):
+    """The nominal description with ``calibration`` applied (``None``: none), its cables routed by ``--pulleys``."""
+    return with_pulleys(load_robot_description(calibration), args.pulleys, args.pulley_muscles)
+
+
+def model_description(args):
+    """What the planner believes: the nominal description, or with the ``--model`` calibration applied."""
+    return _routed(args, getattr(args, "model", None))
+
+
+def robot_plant(args, planner: SaccadePlanner) -> NonlinearPlant:
+    """The plant the plans run on: the ``--robot`` overlay's robot, or the planner's own model."""
+    robot = getattr(args, "robot", None)
+    return NonlinearPlant(planner.plant.description if robot is None else _routed(args, robot))
+
+
+def add_robot_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--robot", metavar="YAML", help="run on this robot: a calibration overlay of the true plant "
+                        "(e.g. from eye-sim perturb); default: the planner's own model")
+    parser.add_argument("--model", metavar="YAML", help="plan with this calibration overlay (e.g. from "
+                        "eye-calibrate); default: the nominal description")
 
 
 def listing_deviation_rad(rule: TorsionRule, orientations: Rotation) -> np.ndarray:
@@ -71,12 +103,24 @@ def execute(planner: SaccadePlanner, plant: NonlinearPlant, plan: SaccadePlan, s
 
     Returns the :class:`SaccadeRun` for the statistics and the raw :class:`ExecutedRun`.
     """
-    run = plant.run(plan.start, start_command, plan.command_at, plan.duration_s + SETTLE_S)
+    return execute_batch(planner, plant, [plan], [start_command])[0]
+
+
+def execute_batch(planner: SaccadePlanner, plant: NonlinearPlant, plans: list[SaccadePlan], start_commands):
+    """:func:`execute` for many plans at once (:meth:`NonlinearPlant.run_batch`): ``(SaccadeRun, ExecutedRun)`` each."""
+    if not plans:
+        return []
+    raws = plant.run_batch([plan.start for plan in plans], start_commands, [plan.command_at for plan in plans],
+                           [plan.duration_s + SETTLE_S for plan in plans])
+    return [(saccade_run(planner, plan, raw), raw) for plan, raw in zip(plans, raws)]
+
+
+def saccade_run(planner: SaccadePlanner, plan: SaccadePlan, run: ExecutedRun) -> SaccadeRun:
+    """The statistics' view of one executed plan."""
     spindle_speed = np.abs(np.diff(run.spindle_rad, axis=0)) / np.diff(run.times_s)[:, None]
-    saccade_run = SaccadeRun(run.times_s, run.orientations, run.tensions_n, plan.target, plan.plan_time_s,
-                             plan.duration_s, float(np.min(planner.limits.tension_min_n)),
-                             float(np.max(spindle_speed)), speed_limited_fraction(planner, plan))
-    return saccade_run, run
+    return SaccadeRun(run.times_s, run.orientations, run.tensions_n, plan.target, plan.plan_time_s,
+                      plan.duration_s, float(np.min(planner.limits.tension_min_n)),
+                      float(np.max(spindle_speed)), speed_limited_fraction(planner, plan))
 
 
 def speed_limited_fraction(planner: SaccadePlanner, plan: SaccadePlan) -> float:
@@ -147,39 +191,170 @@ def _progress(iterable, total, desc):
 
 def batch(args) -> dict:
     planner = _planner(args)
-    plant = NonlinearPlant(planner.plant.description)
-    runs, refusals = [], {}
+    plant = robot_plant(args, planner)
+    refusals = {}
     pairs = walk_saccades(planner, args.n, args.min_amp, args.max_amp, args.seed) if args.walk \
         else random_saccade_pairs(planner, args.n, args.min_amp, args.max_amp, args.seed)
-    records = []
-    for start, start_eq, direction in _progress(pairs, len(pairs), "saccades"):
+    if args.correct or args.adapt:
+        return closed_loop_batch(args, planner, plant, pairs)
+    records, accepted = [], []
+    for start, start_eq, direction in _progress(pairs, len(pairs), "plans"):
         plan = planner.plan_gaze(direction, start, start_eq)
         record = {"start_gaze_deg": np.rad2deg(as_gaze_angles(start)[:2]).tolist(),
                   "target_direction": direction.tolist(), "accepted": plan.accepted, "reason": plan.reason}
+        records.append(record)
         if not plan.accepted:
             refusals[plan.reason] = refusals.get(plan.reason, 0) + 1
-            records.append(record)
             continue
-        run = execute(planner, plant, plan, start_eq.command)[0]
-        runs.append(run)
-        saccade = run.main_saccade()
+        accepted.append((record, plan, start_eq.command))
+    runs = [run for run, _ in execute_batch(planner, plant, [plan for _, plan, _ in accepted],
+                                            [command for _, _, command in accepted])]
+    for (record, plan, _), run in zip(accepted, runs):
         record.update({"target_quaternion_xyzw": plan.target.as_quat().tolist(),
                        "target_torsion_deg": float(np.rad2deg(torsion_from_listing(plan.target))),
                        "planned_duration_ms": 1e3 * plan.duration_s, "plan_time_ms": 1e3 * plan.plan_time_s,
                        "final_error_deg": float(np.rad2deg(run.final_error_rad)),
                        "min_tension_n": float(np.min(run.tensions_n)), "slack_samples": run.slack_samples,
                        "costs": plan.costs})
+        saccade = run.main_saccade()
         if saccade is not None:
             record.update(saccade.as_dict())
-        records.append(record)
     if args.runs:
         with open(args.runs, "w") as out:
             out.writelines(json.dumps(record) + "\n" for record in records)
     stats = batch_statistics(runs)
     stats.update({"n": args.n, "executed": len(runs), "refusals": refusals, "seed": args.seed,
                   "torsion": args.torsion, "min_amp_deg": args.min_amp, "max_amp_deg": args.max_amp,
-                  "solver": planner.config.solver, "pulleys": args.pulleys})
+                  "solver": planner.config.solver, "pulleys": args.pulleys, "robot": args.robot, "model": args.model})
     return stats
+
+
+# -- the closed loop: corrective saccades and adaptation (issue 11) ------------------------------------
+#: Trials whose medians ``adaptation_summary`` reports, in order.
+ADAPTATION_WINDOW = 20
+#: Issue 11's acceptance: after at most one corrective saccade, the final error within this in ≥ 95 % of trials, deg
+#: (``within_acceptance_fraction``, whatever ``--correction-threshold-deg`` is).
+ACCEPTANCE_ERROR_DEG = 0.3
+
+
+def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pairs) -> dict:
+    """The batch with corrective saccades (``--correct``) and adaptation (``--adapt``), :mod:`.closed_loop`.
+
+    Each trial: the primary saccade to the target's aim, run until settled; if the plant's orientation
+    misses by more than the threshold, one corrective saccade from the aim to the corrected aim, run
+    from where the primary left the eye and the motors; then the adaptation learns from the last
+    landing. Adaptation needs the trials one after another (one eye); corrections alone run every
+    trial's primary, then every trial's corrective, side by side.
+    """
+    threshold = np.deg2rad(args.correction_threshold_deg)
+    adaptation = AimAdaptation() if args.adapt else None
+    block = 1 if adaptation is not None else len(pairs)
+    runs, trials, refusals = [], [], {}
+    slack, corrective_refusals, faults = 0, 0, 0
+    minimum = float(np.min(planner.limits.tension_min_n))
+    feasible = lambda aim: planner.plant.equilibrium(aim).feasible
+    for first in _progress(range(0, len(pairs), block), (len(pairs) + block - 1) // block, "trials"):
+        prepared = []
+        for start, start_eq, direction in pairs[first:first + block]:
+            target = planner.config.torsion.target(direction, start=start)
+            aim = target if adaptation is None else adaptation.feasible_aim(target, feasible)[0]
+            plan = planner.plan(aim, start, start_eq)
+            if not plan.accepted:
+                refusals[plan.reason] = refusals.get(plan.reason, 0) + 1
+                continue
+            prepared.append((target, aim, plan, start_eq.command))
+        if not prepared:
+            continue
+        primary_plans = [plan for _, _, plan, _ in prepared]
+        batch = PlantBatch(plant, [plan.start for plan in primary_plans], [command for *_, command in prepared])
+        primary = _run_plans(batch, plant, primary_plans)
+        landed = [Rotation.from_matrix(samples[-1]) for samples in primary["rotations"]]
+        correctives = []
+        for (target, aim, plan, _), first_landing in zip(prepared, landed):
+            corrective = None
+            if needs_correction(target, first_landing, threshold):
+                second_aim = corrected_aim(target, aim, first_landing)
+                if feasible(second_aim):
+                    corrective = planner.plan(second_aim, aim, planner.plant.equilibrium(aim))
+                if corrective is None or not corrective.accepted:
+                    corrective_refusals += 1
+                    corrective = None
+            correctives.append(corrective)
+        final, last_aims = list(landed), [aim for _, aim, _, _ in prepared]
+        segments = [primary]
+        if any(c is not None for c in correctives):
+            held = [c if c is not None else plan for c, (_, _, plan, _) in zip(correctives, prepared)]
+            second = _run_plans(batch, plant, held, hold_only=[c is None for c in correctives])
+            segments.append(second)
+            for index, corrective in enumerate(correctives):
+                if corrective is not None:
+                    final[index] = Rotation.from_matrix(second["rotations"][index, -1])
+                    last_aims[index] = corrective.target
+        for index, ((target, aim, plan, _), corrective) in enumerate(zip(prepared, correctives)):
+            tensions = np.concatenate([segment["tensions"][index] for segment in segments])
+            slack += int(np.count_nonzero(np.any(tensions < minimum, axis=1)))
+            runs.append(saccade_run(planner, replace(plan, target=target), _executed(primary, index, plant.dt_s)))
+            if adaptation is not None and plausible(target, final[index]):
+                adaptation.update(target, corrected_aim(target, last_aims[index], final[index]))
+            faults += not plausible(target, landed[index])
+            trials.append({"primary_error_rad": miss_rad(target, landed[index]),
+                           "final_error_rad": miss_rad(target, final[index]), "corrected": corrective is not None})
+    stats = batch_statistics(runs)
+    primary_errors = np.rad2deg([t["primary_error_rad"] for t in trials])
+    final_errors = np.rad2deg([t["final_error_rad"] for t in trials])
+    stats.update({
+        "final_error_deg": {"median": float(np.median(final_errors)), "max": float(np.max(final_errors))},
+        "primary_final_error_deg": {"median": float(np.median(primary_errors)), "max": float(np.max(primary_errors))},
+        "corrective_saccades": int(sum(t["corrected"] for t in trials)),
+        "corrective_refusals": corrective_refusals,
+        "faults": faults,
+        "within_threshold_fraction": float(np.mean(final_errors <= args.correction_threshold_deg)),
+        "within_acceptance_fraction": float(np.mean(final_errors <= ACCEPTANCE_ERROR_DEG)),
+        "final_error_per_trial_deg": final_errors.tolist(),
+        "correction_threshold_deg": args.correction_threshold_deg,
+        "slack_events": slack,
+        "n": args.n, "executed": len(runs), "refusals": refusals, "seed": args.seed, "torsion": args.torsion,
+        "min_amp_deg": args.min_amp, "max_amp_deg": args.max_amp, "solver": planner.config.solver,
+        "pulleys": args.pulleys, "robot": args.robot, "model": args.model, "margin_n": args.margin_n, "uncertainty_z": args.uncertainty_z,
+        "correct": bool(args.correct), "adapt": bool(args.adapt)})
+    if adaptation is not None:
+        windows = [primary_errors[k:k + ADAPTATION_WINDOW] for k in range(0, len(primary_errors), ADAPTATION_WINDOW)]
+        stats["adaptation"] = primary_errors.tolist()
+        stats["adaptation_summary"] = {**adaptation.summary(), "window_trials": ADAPTATION_WINDOW,
+                                       "window_median_primary_error_deg": [float(np.median(w)) for w in windows]}
+    return stats
+
+
+def _run_plans(batch: PlantBatch, plant: NonlinearPlant, plans: list[SaccadePlan], hold_only=None) -> dict:
+    """One segment for every eye of ``batch``: each plan's commands through ``SETTLE_S`` (or, where
+    ``hold_only``, its last command held), the longest setting the segment's length."""
+    hold_only = hold_only or [False] * len(plans)
+    durations = [0.0 if hold else plan.duration_s for plan, hold in zip(plans, hold_only)]
+    times = np.arange(int(round((max(durations) + SETTLE_S) / plant.dt_s)) + 1) * plant.dt_s
+    goals = np.stack([np.broadcast_to(plan.knot_commands_rad[-1], (len(times), plan.knot_commands_rad.shape[1]))
+                      if hold else plan.command_at(times) for plan, hold in zip(plans, hold_only)])
+    return batch.run(goals)
+
+
+def _executed(samples: dict, index: int, dt_s: float) -> ExecutedRun:
+    rotations = samples["rotations"][index]
+    return ExecutedRun(np.arange(len(rotations)) * dt_s, Rotation.from_matrix(rotations), samples["omegas"][index],
+                       samples["tensions"][index], samples["commands"][index], samples["reached"][index],
+                       samples["currents"][index])
+
+
+def add_closed_loop_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--correct", action="store_true", help="a corrective saccade after a primary saccade that "
+                        "misses by more than --correction-threshold-deg (from the plant's orientation)")
+    parser.add_argument("--adapt", action="store_true", help="adapt the aim to the landing errors, trial by trial "
+                        "(eye_controller.closed_loop; the trials then run one after another)")
+    parser.add_argument("--correction-threshold-deg", type=float, default=np.degrees(CORRECTION_THRESHOLD_RAD),
+                        help="miss that triggers a corrective saccade, deg (default 0.3)")
+    parser.add_argument("--margin-n", type=float, default=0.0, help="extra tension floor, N, on the planner's "
+                        "equilibria and trajectories: safety for a model that is not yet calibrated (default 0)")
+    parser.add_argument("--uncertainty-z", type=float, default=0.0, help="refuse starts and targets that a robot "
+                        "this many standard deviations of the model's uncertainty away could not hold taut and "
+                        "stiff (eye_controller.robustness; default 0: off)")
 
 
 def pulse_step(run: ExecutedRun, plan: SaccadePlan, agonist: str, antagonist: str) -> dict:
@@ -330,6 +505,8 @@ def _parser() -> argparse.ArgumentParser:
                                    "then back to primary position")
     batch_parser.add_argument("--runs", metavar="PATH", help="also write one JSON line per saccade (inputs, costs, "
                               "measured figures) to this file")
+    add_robot_arguments(batch_parser)
+    add_closed_loop_arguments(batch_parser)
     series_parser = commands.add_parser("series", parents=[common],
                                         help="the thesis's skewness series: saccades of growing amplitude from "
                                              "straight ahead")
@@ -364,7 +541,10 @@ def main(argv=None) -> int:
     if args.command == "batch":
         if args.n < 3 or not 0 < args.min_amp < args.max_amp:
             parser.error("batch needs --n >= 3 and 0 < --min-amp < --max-amp")
-        result = batch(args)
+        try:
+            result = batch(args)
+        except DescriptionError as error:
+            parser.error(f"{error}")
     elif args.command == "series":
         if not all(0.0 < a <= 90.0 for a in args.amplitudes):
             parser.error("series needs amplitudes in (0, 90] deg")

@@ -16,6 +16,10 @@
   minimum is exact but fragile: the servo's dry friction or a transient overshoot slackens a
   cable there, and with a cable slack the nonlinear eye can settle elsewhere (seen at 11° off
   in the batch before this floor). Slack is still counted against the true minimum.
+- **Margins where the model is uncertain** (``uncertainty_z`` > 0): a resting equilibrium must also
+  keep its cables taut and the eye stiff for every robot within ``z`` standard deviations of the
+  model's stated uncertainty (:mod:`eye_controller.robustness`); others are refused as
+  ``outside_workspace`` with the reason.
 """
 
 from __future__ import annotations
@@ -26,12 +30,17 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from eye_controller.optimal_control import CommandLimits
+from eye_controller.robustness import UncertaintyScreen
 from eye_description.description import EyeDescription
 from eye_plant_sim.dynamics import EyeModel
 from eye_plant_sim.linearize import linearize
 from eye_plant_sim.motor import position_gain_pwm_per_rad
 from eye_plant_sim.equilibrium import StaticEquilibrium
 from eye_plant_sim.statics import solve_equilibrium
+
+#: Equilibria kept by :meth:`PlantModels.equilibrium` (the same orientation is asked for more than once:
+#: when a batch draws a target and when it plans to it, at a path's ends), oldest dropped first.
+EQUILIBRIUM_CACHE_SIZE = 4096
 
 
 @dataclass(frozen=True)
@@ -72,12 +81,19 @@ class OperatingPoint:
 class PlantModels:
     """Equilibria and linear models of one eye description (module doc)."""
 
-    def __init__(self, description: EyeDescription, path: str = "wrapped", equilibrium_margin_n: float = 0.5):
-        if not 0.0 <= equilibrium_margin_n < description.cables.pretension_n:
+    def __init__(self, description: EyeDescription, path: str = "wrapped", equilibrium_margin_n: float = 0.5,
+                 uncertainty_z: float = 0.0):
+        if not 0.0 <= equilibrium_margin_n < np.min(description.cables.pretension_n):
             raise ValueError(f"equilibrium_margin_n must be in [0, pretension), got {equilibrium_margin_n}")
+        if not 0.0 <= uncertainty_z <= 5.0:
+            raise ValueError(f"uncertainty_z must be in [0, 5], got {uncertainty_z}")
         self.description = description
+        #: Standard deviations of the model's uncertainty a resting equilibrium must withstand (0: off).
+        self.uncertainty_z = float(uncertainty_z)
+        self.screen = UncertaintyScreen(description, path) if uncertainty_z > 0 else None
         self.model = EyeModel.from_description(description, path=path)
         self.equilibrium_margin_n = float(equilibrium_margin_n)
+        self._equilibria: dict[tuple[bytes, bool], HeldEquilibrium] = {}
         self._statics_model = EyeModel.from_description(
             description, path=path, min_tension_n=self.model.min_tension_n + self.equilibrium_margin_n)
         motor = description.motor
@@ -125,6 +141,14 @@ class PlantModels:
         :func:`eye_plant_sim.statics.solve_equilibrium` (the tensions are then those closest to
         pretension): for points the eye only passes through, which need no stable rest.
         """
+        key = (rotation.as_quat().tobytes(), check_stability)
+        if key not in self._equilibria:
+            if len(self._equilibria) >= EQUILIBRIUM_CACHE_SIZE:
+                self._equilibria.pop(next(iter(self._equilibria)))
+            self._equilibria[key] = self._solve_equilibrium(rotation, check_stability)
+        return self._equilibria[key]
+
+    def _solve_equilibrium(self, rotation: Rotation, check_stability: bool) -> HeldEquilibrium:
         static = solve_equilibrium(self._statics_model, rotation, check_stability=check_stability)
         if not static.feasible:
             nan = np.full(self.n_motors, np.nan)
@@ -134,6 +158,12 @@ class PlantModels:
             nan = np.full(self.n_motors, np.nan)
             return HeldEquilibrium(False, "motor limits: the goal position that holds a loaded spindle here is "
                                    "beyond the position limits", rotation, nan, nan, nan, static)
+        if self.screen is not None and check_stability:
+            spread = self.screen.spread(static.rotation, static.spindle_rad, static.tensions_n)
+            safe, reason = spread.passes(self.model.min_tension_n, self.uncertainty_z)
+            if not safe:
+                nan = np.full(self.n_motors, np.nan)
+                return HeldEquilibrium(False, reason, rotation, nan, nan, nan, static)
         return HeldEquilibrium(True, "", rotation, static.spindle_rad, command, static.tensions_n, static)
 
     def operating_point(self, equilibrium: HeldEquilibrium) -> OperatingPoint:

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 EYE_PLAN = str(Path(sys.executable).parent / "eye-plan")
@@ -75,6 +76,59 @@ def test_series_json_reports_both_phases_and_refuses_with_a_reason():
     assert larger["deceleration_ms"] > small["deceleration_ms"]
     # Adduction past about 27 deg is outside this eye's workspace (the wrapped LR slips over the globe).
     assert beyond["accepted"] is False and beyond["reason"] == "outside_workspace" and beyond["detail"]
+
+
+@pytest.fixture(scope="module")
+def perturbed_robot_file(tmp_path_factory):
+    from eye_description.calibration import write_calibration
+    from eye_plant_sim.robot import perturbed_robot
+
+    path = tmp_path_factory.mktemp("robot") / "robot.yaml"
+    write_calibration(perturbed_robot(11)[0], path)
+    return path
+
+
+@pytest.mark.slow
+def test_mismatched_batch_runs_nominal_plans_on_another_robot_with_the_same_keys(perturbed_robot_file):
+    result = run_json("batch", "--n", "4", "--min-amp", "5", "--max-amp", "20", "--seed", "4",
+                      "--robot", str(perturbed_robot_file))
+    assert result["robot"] == str(perturbed_robot_file) and result["model"] is None
+    assert {"final_error_deg", "slack_events", "listing_plane_sd_deg", "main_sequence", "skewness_by_amplitude",
+            "plan_time_ms", "executed", "refusals"} <= set(result)
+    # Geometry off by about a millimetre moves the equilibria by degrees (issue 11): the nominal plans miss.
+    assert result["final_error_deg"]["median"] > 0.2
+
+
+def test_a_bad_robot_file_is_refused_with_the_field_named(perturbed_robot_file, tmp_path):
+    import yaml
+
+    data = yaml.safe_load(perturbed_robot_file.read_text())
+    data["muscles"]["IR"]["stiffness"]["value"] = -10.0
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(data))
+    completed = subprocess.run([EYE_PLAN, "batch", "--n", "3", "--robot", str(bad), "--json"], capture_output=True,
+                               text=True, timeout=600)
+    assert completed.returncode == 2
+    assert "muscles.IR.stiffness.value" in completed.stderr and completed.stdout == ""
+
+
+@pytest.mark.slow
+def test_closed_loop_batch_corrects_the_misses_adapts_and_keeps_every_cable_taut(perturbed_robot_file):
+    """Nominal plans on another robot, with the margins, a corrective saccade and adaptation (issue 11 §3)."""
+    result = run_json("batch", "--n", "4", "--min-amp", "5", "--max-amp", "20", "--seed", "4",
+                      "--robot", str(perturbed_robot_file), "--correct", "--adapt", "--uncertainty-z", "2",
+                      "--margin-n", "1", "--correction-threshold-deg", "0.15")
+    assert result["correct"] and result["adapt"] and result["faults"] == 0
+    executed = result["executed"]
+    assert len(result["adaptation"]) == len(result["final_error_per_trial_deg"]) == executed == 4
+    primary, final = np.array(result["adaptation"]), np.array(result["final_error_per_trial_deg"])
+    # A primary miss beyond the threshold gets one corrective saccade, which lands closer than the primary did.
+    missed = primary > 0.15
+    assert result["corrective_saccades"] == np.count_nonzero(missed) > 0
+    assert np.all(final[missed] < primary[missed])
+    assert result["within_acceptance_fraction"] == np.mean(final <= 0.3)
+    # The margins: no cable below the minimum tension in any sample of either saccade.
+    assert result["slack_events"] == 0
 
 
 def test_vor_refuses_a_frequency_out_of_range(capsys):

@@ -53,7 +53,7 @@ class EyeModel:
     head_point_m: np.ndarray         # (6, 3) C_m, head frame
     radius_m: float
     path: str
-    stiffness_n_per_m: float
+    stiffness_n_per_m: float | np.ndarray   # scalar, or (6,) per cable (a calibrated description)
     spindle_radius_m: float
     rest_length_m: np.ndarray        # (6,) l0_m
     inertia: np.ndarray              # (3, 3)
@@ -62,7 +62,7 @@ class EyeModel:
     orbital_stiffness_n_m_per_rad: float
     min_tension_n: float
     max_tension_n: float
-    pretension_n: float
+    pretension_n: float | np.ndarray        # scalar, or (6,) per cable
     motor_limits_rad: tuple[float, float]
     muscles: tuple[str, ...]
     #: Per cable: "none" (head point → globe), "fixed" (head point → head-fixed pulley → globe) or
@@ -75,6 +75,8 @@ class EyeModel:
     def from_description(cls, description: EyeDescription, path: str = "wrapped", **overrides) -> "EyeModel":
         """The model of ``description`` with the given cable path; ``overrides`` replace fields (e.g. damping).
 
+        Spindle angles are the encoders': with a spindle zero offset ``z`` (a calibrated description)
+        the spindle turns to ``u + z``, which is the rest length ``l0 − r_s z``.
         The cables' pulleys come from ``description.pulleys`` (none when it is None or its model is "none").
         """
         if path not in PATH_MODELS:
@@ -95,7 +97,8 @@ class EyeModel:
         else:
             primary_length, _, _ = lengths_and_gradients(muscles.head_point_m, muscles.insertion_eye_m,
                                                          eyeball.radius_m, path)
-        fields["rest_length_m"] = primary_length - cables.pretension_n / cables.stiffness_n_per_m
+        fields["rest_length_m"] = (primary_length - cables.pretension_n / cables.stiffness_n_per_m
+                                   - cables.spindle_radius_m * np.asarray(cables.zero_offset_rad, dtype=float))
         fields.update(overrides)
         if "inertia" in overrides and "inertia_inverse" not in overrides:
             fields["inertia_inverse"] = np.linalg.inv(fields["inertia"])
@@ -223,7 +226,7 @@ class EyeModel:
     def potential_energy(self, rotation: np.ndarray, spindle_rad: np.ndarray) -> np.ndarray:
         """Elastic energy of the taut cables plus the passive orbital stiffness (J)."""
         _, stretch, _, _ = self.cable_state(rotation, spindle_rad)
-        energy = 0.5 * self.stiffness_n_per_m * np.sum(np.maximum(stretch, 0.0) ** 2, axis=-1)
+        energy = 0.5 * np.sum(self.stiffness_n_per_m * np.maximum(stretch, 0.0) ** 2, axis=-1)
         if self.orbital_stiffness_n_m_per_rad:
             phi = so3.log(rotation)
             energy = energy + 0.5 * self.orbital_stiffness_n_m_per_rad * np.einsum("...i,...i->...", phi, phi)
@@ -284,7 +287,7 @@ class SingleEyeStepper:
             # Every cable wraps (the usual case): l = offset_w + r·θ and t·g = −k·stretch·r n/|n|.
             n_norm = np.sqrt(model._r2_rho2 - pc * pc)
             stretch = np.maximum(model.radius_m * np.arctan2(n_norm, pc) + offset, 0.0)
-            tx, ty, tz = ((stretch / n_norm) @ n * self._k_r).tolist()
+            tx, ty, tz = ((stretch * self._k_r / n_norm) @ n).tolist()
         else:
             length, factor = model._lengths_and_factors(pc)
             stretch = np.maximum(length + (offset - model._wrap_offset), 0.0)

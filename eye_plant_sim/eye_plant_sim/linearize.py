@@ -35,7 +35,8 @@ from .motor import position_gain_pwm_per_rad
 
 
 def torque_jacobians(model: EyeModel, rotation: np.ndarray, tensions: np.ndarray):
-    """Exact ``∂τ/∂η`` (3, 3), ``∂τ/∂u`` (3, 6) and the tension Jacobians ``(∂t/∂η (6, 3), ∂t/∂u (6, 6))``.
+    """Exact ``∂τ/∂η`` (..., 3, 3), ``∂τ/∂u`` (..., 3, 6) and the tension Jacobians ``(∂t/∂η (..., 6, 3),
+    ∂t/∂u (..., 6, 6))``, for one orientation (3, 3) or a batch (..., 3, 3) with tensions (..., 6).
 
     ``∂τ/∂η`` is minus the stiffness of :func:`eye_plant_sim.equilibrium.stiffness` (skew parts
     kept). Cables with positive tension are taut; slack cables contribute nothing.
@@ -45,9 +46,10 @@ def torque_jacobians(model: EyeModel, rotation: np.ndarray, tensions: np.ndarray
     _, gradient = model.path_lengths(rotation)
     d_tau_d_eta = -stiffness(model, rotation, tensions, symmetric=False, gradient=gradient)
     k = model.stiffness_n_per_m * (tensions > 0.0)
-    d_tau_d_u = -(k * model.spindle_radius_m)[None, :] * gradient.T
-    d_t_d_eta = k[:, None] * gradient
-    d_t_d_u = np.diag(k * model.spindle_radius_m)
+    spring = k * model.spindle_radius_m
+    d_tau_d_u = -spring[..., None, :] * np.swapaxes(gradient, -1, -2)
+    d_t_d_eta = k[..., :, None] * gradient
+    d_t_d_u = spring[..., :, None] * np.eye(tensions.shape[-1])
     return d_tau_d_eta, d_tau_d_u, (d_t_d_eta, d_t_d_u)
 
 
