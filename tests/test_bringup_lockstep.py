@@ -20,12 +20,14 @@ import time
 
 import pytest
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 
 from eye_bringup.analysis import analyze, summary_lines
 from eye_bringup.bag import BagReader
 from eye_bringup.demo import DemoOptions, run_six_cable
 from eye_bringup.graph import GraphRunner, load_profile
 from eye_bringup.report import write_report
+from eye_description.rate_monitor import parse_rate_values
 
 pytestmark = [pytest.mark.dds, pytest.mark.slow]
 
@@ -67,22 +69,36 @@ def test_two_lockstep_runs_record_the_same_messages(tmp_path):
     assert not any(report.sections["timing"]["lockstep_violations"].values())
 
 
-def test_real_time_stall_is_reported_by_the_driver_the_plant_and_the_report(tmp_path):
+def _bus_cycle_gaps_ms(diagnostics: list) -> list[float]:
+    """The driver's bus-cycle worst gap, ms, in each of its /diagnostics windows received so far."""
+    gaps = []
+    for array in list(diagnostics):
+        for status in array.status:
+            entry = parse_rate_values({kv.key: kv.value for kv in status.values}).get("bus_cycle")
+            if status.name.startswith("dynamixel_driver") and entry is not None:
+                gaps.append(float(entry["worst_gap_ms"]))
+    return gaps
+
+
+def test_real_time_stall_is_reported_by_the_driver_the_plant_and_the_report(tmp_path, ros_probe):
     bag = tmp_path / "bag"
     profile = (load_profile("sim").select(exclude=("torsion_estimator", "saccade_planner")).real_time()
                .with_parameter("recorder", "output", str(bag))
                .with_parameter("plant_sim", "camera_rate_hz", 0.0)
                .with_parameter("plant_sim", "pulleys", "fixed"))   # the report learns the routing from the plant
+    diagnostics = ros_probe.subscribe(DiagnosticArray, "/diagnostics")
     with GraphRunner(profile, sink=lambda line: None) as runner:
-        deadline = time.monotonic() + 60.0
-        while not bag.exists() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        time.sleep(5.0)                                   # the graph runs; two diagnostics windows pass
+        # The stall must fall while the bus cycles and be reported before the graph stops: wait for the
+        # driver's own windows (two before, one with the stall after), not for fixed times.
+        ros_probe.wait(lambda: len(_bus_cycle_gaps_ms(diagnostics)) >= 2 and bag.exists(), 120.0,
+                       "two bus-cycle windows on /diagnostics and the bag")
         driver = runner.running["dynamixel_driver"].process.pid
         os.kill(driver, signal.SIGSTOP)
         time.sleep(1.5)
         os.kill(driver, signal.SIGCONT)
-        time.sleep(3.0)                                   # the next windows report the stall
+        ros_probe.wait(lambda: max(_bus_cycle_gaps_ms(diagnostics)) > 1000.0, 60.0,
+                       "the driver's window with the 1.5 s stall on /diagnostics")
+        time.sleep(1.0)                                   # the recorder writes what it has received
     report = analyze(bag)
     assert report.sections["bag"]["pulleys"] == "fixed"
     timing = report.sections["timing"]
