@@ -186,17 +186,6 @@ def coupled_step(model: EyeHeadModel, state: EyeHeadState, spindle_rad: np.ndarr
     return EyeHeadState(rotations[0], rotations[1], omegas[0], omegas[1]), tension
 
 
-def _log_floats(m) -> tuple[float, float, float]:
-    """The rotation vector of a rotation matrix (nested lists or an array), angles below π, on floats."""
-    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = m
-    vx, vy, vz = 0.5 * (m21 - m12), 0.5 * (m02 - m20), 0.5 * (m10 - m01)
-    sine = math.sqrt(vx * vx + vy * vy + vz * vz)
-    if sine < 1e-12:
-        return vx, vy, vz
-    scale = math.atan2(sine, 0.5 * (m00 + m11 + m22 - 1.0)) / sine
-    return scale * vx, scale * vy, scale * vz
-
-
 class CoupledStepper:
     """The RKMK4 step of :func:`coupled_step` for one eye–head pair, on plain floats and 3×3 arrays.
 
@@ -283,7 +272,7 @@ class CoupledStepper:
         if self.model.head is None:
             return eye_acceleration, (0.0, 0.0, 0.0)
         # Head: τ_applied + τ_neck − R τ_int − ωₕ × Iₕ ωₕ, τ_neck = −J_r(φ)⁻ᵀ K φ − Dₙ ωₕ
-        phi = _log_floats(head_world.tolist())
+        phi = so3.log_floats(head_world.tolist())
         spring = _matvec(self._k, phi)
         neck = so3.right_jacobian_inverse_apply_floats(-phi[0], -phi[1], -phi[2], *spring)   # J_r(φ)⁻ᵀ v = J_r(−φ)⁻¹ v
         hx = torque[0] - neck[0] - self._dn * ox - (r00 * tx + r01 * ty + r02 * tz)

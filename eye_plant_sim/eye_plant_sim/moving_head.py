@@ -155,7 +155,7 @@ class MovingHead:
                      (before.eye_omega, after.eye_omega)),
                     (self.head_imu, self.head_readings, (before.head_world, after.head_world),
                      (before.head_omega, after.head_omega))):
-                rotation = rotations[0] @ so3.exp(fraction * so3.log(rotations[0].T @ rotations[1]))
+                rotation = rotations[0] @ so3.exp(fraction * np.array(so3.log_floats(rotations[0].T @ rotations[1])))
                 omega = (1.0 - fraction) * omegas[0] + fraction * omegas[1]
                 alpha = (omegas[1] - omegas[0]) / dt_s
                 force = body_specific_force(rotation, omega, alpha, imu.mount_m, self.imu_spec.gravity_m_s2)

@@ -231,18 +231,20 @@ def right_jacobian_inverse_apply_floats(px, py, pz, vx, vy, vz):
 LOG_FLOATS_MAX_ANGLE_RAD = 3.0
 
 
-def log_floats(rotation) -> np.ndarray:
-    """Rotation vector of one rotation matrix (3×3, orthonormal), the fast path of :func:`log` for small angles.
+def log_floats(rotation) -> tuple[float, float, float]:
+    """Rotation vector of one rotation matrix (3×3, orthonormal; nested lists or an array), on plain floats:
+    the fast path of :func:`log` for one matrix.
 
     ``θ = atan2(|w|, (tr R − 1) / 2)`` with ``w = vee(R − Rᵀ) / 2 = sin θ · axis``, so the vector is ``w θ / sin θ``;
     angles above :data:`LOG_FLOATS_MAX_ANGLE_RAD` go to :func:`log`. ``log`` goes through scipy's
-    ``Rotation.from_matrix``, whose orthogonalisation costs a few hundred microseconds per call.
+    ``Rotation.from_matrix``, whose orthogonalisation of the input dominates its cost for one matrix.
     """
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(rotation, dtype=float).tolist()
+    rows = rotation.tolist() if isinstance(rotation, np.ndarray) else rotation
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rows
     wx, wy, wz = 0.5 * (r21 - r12), 0.5 * (r02 - r20), 0.5 * (r10 - r01)
     sine = math.sqrt(wx * wx + wy * wy + wz * wz)
     angle = math.atan2(sine, 0.5 * (r00 + r11 + r22 - 1.0))
     if angle > LOG_FLOATS_MAX_ANGLE_RAD:
-        return log(np.asarray(rotation, dtype=float))
+        return tuple(log(np.asarray(rows, dtype=float)).tolist())
     scale = angle / sine if sine > 1e-8 else 1.0 + sine * sine / 6.0
-    return np.array([wx * scale, wy * scale, wz * scale])
+    return wx * scale, wy * scale, wz * scale

@@ -308,7 +308,7 @@ class OrientationFilter:
                       state.outliers_in_a_row)
 
     def _corrected(self, state: _State, measured: np.ndarray) -> tuple[_State, bool]:
-        residual = so3.log_floats(state.rotation.T @ measured)
+        residual = np.array(so3.log_floats(state.rotation.T @ measured))
         p = state.covariance
         innovation = p[0:3, 0:3] + self.noise.vision_sigma_rad ** 2 * np.eye(3)
         inverse = np.linalg.inv(innovation)
