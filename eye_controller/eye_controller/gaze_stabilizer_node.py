@@ -81,6 +81,7 @@ class GazeStabilizerNode(Node):
         self._first_stamp_s: float | None = None
         self._last_stamp_s = -math.inf
         self._next_command_s = -math.inf
+        self._last_command_s: float | None = None   # the head IMU stamp of the last update, s
         self._calibrated = False
         self._running = False
         self._eye: np.ndarray | None = None
@@ -161,11 +162,14 @@ class GazeStabilizerNode(Node):
                 return
             self.stabilizer.start(self._eye, equilibrium.command)
             self._running = True
-            self._next_command_s = stamp
+            self._next_command_s, self._last_command_s = stamp, None
         if stamp + 1e-9 < self._next_command_s:
             return
+        # The head turned over the time since the last update, whichever samples it skipped.
+        dt = None if self._last_command_s is None else stamp - self._last_command_s
+        self._last_command_s = stamp
         self._next_command_s = stamp + self.stabilizer.config.control_period_s
-        command = self.stabilizer.update(rate)
+        command = self.stabilizer.update(rate, dt)
         out = JointState(name=list(MUSCLES), position=command.tolist())
         out.header.stamp = message.header.stamp
         self.commands.publish(out)

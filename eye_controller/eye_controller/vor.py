@@ -143,30 +143,32 @@ class GazeStabilizer:
         self._saccade_elapsed_s = 0.0
         return amplitude
 
-    def _held_gaze(self) -> np.ndarray:
-        """The world orientation to hold this period, ``τ₁`` ahead along a saccade in progress."""
+    def _held_gaze(self, dt_s: float) -> np.ndarray:
+        """The world orientation to hold this period (``dt_s`` after the last), ``τ₁`` ahead along a saccade in
+        progress."""
         if self._saccade is None:
             return self.gaze_world
         start, turn, duration = self._saccade
-        self._saccade_elapsed_s += self.config.control_period_s
+        self._saccade_elapsed_s += dt_s
         f = min(1.0, (self._saccade_elapsed_s + self.lead_s) / duration)
         self.gaze_world = start @ so3.exp((10 * f ** 3 - 15 * f ** 4 + 6 * f ** 5) * turn)
         if f >= 1.0:
             self._saccade = None
         return self.gaze_world
 
-    def update(self, head_gyro_rad_s: np.ndarray) -> np.ndarray:
-        """One control period with the head gyro's newest rate (rad/s, head frame): the spindle goals (rad)."""
+    def update(self, head_gyro_rad_s: np.ndarray, dt_s: float | None = None) -> np.ndarray:
+        """One control period with the head gyro's newest rate (rad/s, head frame), ``dt_s`` after the last
+        update (the configured period when None): the spindle goals (rad)."""
         if self.gaze_world is None:
             raise RuntimeError("start() the stabiliser first")
         rate = np.asarray(head_gyro_rad_s, dtype=float) - self.head_bias
-        dt = self.config.control_period_s
+        dt = self.config.control_period_s if dt_s is None else dt_s
         mean = 0.5 * (rate + self._rates[-1]) if self._rates else rate
         self._rates = (self._rates + [rate])[-(self.config.acceleration_window + 1):]
         acceleration = (rate - self._rates[0]) / (dt * (len(self._rates) - 1)) if len(self._rates) > 1 else 0.0 * rate
         self.head_world = self.head_world @ so3.exp(mean * dt)
         predicted = self.head_world @ so3.exp(rate * self.lead_s + acceleration * self.lead2_s2)
-        desired = predicted.T @ self._held_gaze()
+        desired = predicted.T @ self._held_gaze(dt)
         self.counters.updates += 1
         equilibrium = self.plant.equilibrium(Rotation.from_matrix(desired), check_stability=False)
         if not equilibrium.feasible:
