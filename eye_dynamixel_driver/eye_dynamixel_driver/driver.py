@@ -344,6 +344,9 @@ class DynamixelDriver:
         self._reconnect_at = 0.0
         self._backoff_s = config.reconnect_backoff_s[0]
         self._misses = {i: 0 for i in config.ids}
+        self._silent_reacted: set[int] = set()
+        """IDs whose silence has latched a fault (each is reacted to once, until the operator's reset)."""
+        self._torque_before_fault = False
         self._group_failures = 0
         self.silent_ids: set[int] = set()
         self._goal_velocity = [0.0] * n
@@ -570,8 +573,15 @@ class DynamixelDriver:
         """Torque on at the present position (goal := present first) and arm the watchdog; or torque off.
 
         Every motor is tried; the result is read back, so that :attr:`motor_torque` matches the registers
-        even when some writes fail (DriverError names them).
+        even when some writes fail (DriverError names them). Torque on is refused while a fault is latched:
+        only the operator's :meth:`reset_fault` turns it back on.
         """
+        if enabled and self.fault is not None:
+            raise DriverError(f"torque on refused: a {self.fault.kind} fault is latched ({self.fault.message}); "
+                              "clear it with eye/reset_fault")
+        self._set_torque(enabled)
+
+    def _set_torque(self, enabled: bool) -> None:
         config = self.config
         failures = []
         if not enabled:
@@ -1029,8 +1039,11 @@ class DynamixelDriver:
     # -- faults ------------------------------------------------------------------------------------
     def _watch(self, state: MotorState) -> None:
         """After each reading: the tension monitor and the silent motors (module doc of :mod:`.safety`)."""
-        silent = tuple(i for i in self.config.ids if self._misses[i] >= self.config.silent_misses)
-        if silent and (self.fault is None or not set(silent) <= set(self.fault.ids)):
+        reacted = self._silent_reacted | set(self.fault.ids if self.fault is not None else ())
+        silent = tuple(i for i in self.config.ids
+                       if self._misses[i] >= self.config.silent_misses and i not in reacted)
+        if silent:
+            self._silent_reacted.update(silent)
             names = ", ".join(f"ID {i} (cable {self._name(i)})" for i in silent)
             self._enter_fault(Fault("silent_motor", silent, f"{names} silent for {self.config.silent_misses} reads in "
                                     f"a row: check its cable and power", self.clock()), torque_off=silent)
@@ -1101,14 +1114,15 @@ class DynamixelDriver:
                               + "; reboot it first (eye/reboot)")
         for device_id in self.config.ids:
             self.status[device_id].hardware_error = 0
-        torque_on = getattr(self, "_torque_before_fault", False)
+        torque_on = self._torque_before_fault
         if torque_on:
             try:
-                self.set_torque(True)  # goal := present first, so the latch can go without a jump
+                self._set_torque(True)  # goal := present first, so the latch can go without a jump
             except DriverError as error:
                 raise DriverError(f"reset refused: torque-on failed, the fault stays latched: {error}") from error
         self.fault = None
         self._misses = {i: 0 for i in self.config.ids}
+        self._silent_reacted = set()
         if self.tension_monitor is not None:
             self.tension_monitor.reset()
         self.counts["fault_reset"] += 1
@@ -1170,6 +1184,9 @@ class DynamixelDriver:
             self._write_register(device_id, "bus_watchdog", 0)
             present = self._read_register(device_id, "present_position")
             self.goal_position_rad[row] = units.position_to_rad(present)
+            self._goal_velocity[row] = 0.0          # it stopped: the goal accelerates again from rest
+            if self.fault is not None:              # a latched fault holds it where it stopped
+                self.target_position_rad[row] = self.goal_position_rad[row]
             self._write_register(device_id, "bus_watchdog", self._watchdog_units)
             self.status[device_id].watchdog_tripped = False
         except DriverError as error:

@@ -126,7 +126,7 @@ class DynamixelDriverNode(Node):
             reboot_at_bring_up=p("reboot_at_bring_up", False, "reboot at bring-up a motor that reports a hardware "
                                  "error (overload, overheating); default: come up faulted for an operator to look",
                                  read_only=True),
-            tension_limits=(dataclasses.replace(TensionLimits.from_description(description), max_tension_n=tension)
+            tension_limits=(TensionLimits.from_description(description, max_tension_n=tension)
                             if monitor else None),
             position_min_rad=p("position_min_rad", safety.position_limit_min_rad, "lowest spindle goal, rad",
                                (-math.pi, math.pi), read_only=True),

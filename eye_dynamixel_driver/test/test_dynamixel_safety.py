@@ -20,7 +20,7 @@ from eye_description.description import load_description
 from eye_description.frames import MUSCLES
 from eye_dynamixel_driver import units
 from eye_dynamixel_driver.control_table import HardwareError
-from eye_dynamixel_driver.driver import DriverConfig, DriverError, DynamixelDriver
+from eye_dynamixel_driver.driver import SILENT_PROBE_CYCLES, DriverConfig, DriverError, DynamixelDriver
 from eye_dynamixel_driver.fake_bus import EmulatedClock, FakeBus, FaultInjection
 from eye_dynamixel_driver.port import open_port
 from eye_dynamixel_driver.pty_bridge import PtyBridge
@@ -379,6 +379,31 @@ def test_a_silent_motor_does_not_blind_the_driver_to_the_others():
         state = tick()
     assert state.silent_ids == () and driver.fault.kind == "silent_motor"
     assert "cleared silent_motor" in driver.reset_fault()
+
+
+def test_a_latched_fault_refuses_torque_on_and_a_second_silent_motor_latches_once():
+    """While a fault is latched only the operator's reset turns the torque on; a motor falling silent then is
+    reacted to once (torque off, in the fault history), not again on every cycle."""
+    clock = EmulatedClock()
+    bus, _, driver = fake_driver(clock)
+    driver.bring_up()
+
+    def tick():
+        clock.now += PERIOD_S
+        return driver.cycle()
+    check_silent_motor(driver, silent_motor(driver, bus, driver.config.silent_misses + 3, tick))
+    with pytest.raises(DriverError, match="torque on refused: a silent_motor fault is latched"):
+        driver.set_torque(True)
+    before = len(driver.fault_history)
+    bus.faults.mute_ids = frozenset({2})
+    for _ in range((driver.config.silent_misses + 2) * SILENT_PROBE_CYCLES):  # probed every SILENT_PROBE_CYCLES
+        tick()
+    bus.faults.mute_ids = frozenset()
+    assert [fault.ids for fault in driver.fault_history[before:]] == [(2,)]
+    assert driver.fault.ids == (4,)                      # the first fault stays the latched one
+    for _ in range(25):
+        tick()
+    assert "torque on" in driver.reset_fault() and driver.torque_enabled
 
 
 def test_over_the_pty_a_silent_motor_is_read_around(pty_bus):
