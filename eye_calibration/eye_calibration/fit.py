@@ -58,7 +58,6 @@ from eye_description.calibration import (PRETENSION_HELD, Calibration, apply_cal
                                          common_rotation)
 from eye_description.description import EyeDescription
 from eye_description.frames import MUSCLES
-from eye_plant_sim import so3
 from eye_plant_sim.dynamics import EyeModel, step
 from eye_plant_sim.statics import rest_orientation
 
@@ -309,9 +308,9 @@ def fit_static(nominal: EyeDescription, prior: Calibration, postures: list[Settl
 class DynamicResiduals:
     """Residuals of the vision frames in the transients for the damping and inertia scales (module doc)."""
 
-    def __init__(self, nominal: EyeDescription, calibration: Calibration, transients: list[Transient],
-                 start_rotations: np.ndarray, dt_s: float = 1e-3):
-        self.nominal, self.calibration, self.dt_s = nominal, calibration, dt_s
+    def __init__(self, nominal: EyeDescription, transients: list[Transient], start_rotations: np.ndarray,
+                 dt_s: float = 1e-3):
+        self.nominal, self.dt_s = nominal, dt_s
         self.transients = transients
         self.vision = VisionModel(nominal.camera, nominal.panel)
         self.steps = max(int(math.ceil(t.motor_times_s[-1] / dt_s)) for t in transients) + 1
@@ -358,7 +357,7 @@ def fit_dynamics(nominal: EyeDescription, static_stage: StageResult, static_resi
     """
     static = calibration_from(static_stage.x, static_stage.parameters, static_stage.prior)
     parameters = fit_parameters(static, nominal, dynamic=True)
-    residuals = DynamicResiduals(nominal, static, transients, static_residuals.predict(static)[0][previous])
+    residuals = DynamicResiduals(nominal, transients, static_residuals.predict(static)[0][previous])
     stage = _stage(lambda x: residuals.vector(calibration_from(x, parameters, static)), parameters, static, max_nfev)
     if not stage.converged:
         return stage

@@ -21,7 +21,7 @@
   0.011°, 0.031°, 0.026° and 0.12–0.16 mm). The fit rescales them to its own residuals
   (:mod:`eye_calibration.fit`, variance components).
 - **Encoders**: Present Position in whole pulses (4096 a turn): a uniform error of ±½ pulse,
-  ``σ = pulse/√12`` (0.025°).
+  ``σ = pulse/√12`` (0.025°), which the fit takes as exact (its effect is inside the vision's figures above).
 - **Currents**: Present Current in units of 2.69 mA, and between current and tension the motor
   model's Coulomb friction (:mod:`eye_plant_sim.motor`). A servo at rest holds its load with the
   friction torque it stopped with, and it stops with the friction at its limit against the
@@ -35,8 +35,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from eye_description.camera import CameraSpec, PanelSpec
@@ -47,11 +45,6 @@ from eye_plant_sim import so3
 VISION_ROTATION_SIGMA_RAD = np.radians([0.019, 0.034, 0.030])
 #: Standard deviation of the camera's centre in the panel frame per posture, m (each axis).
 VISION_POSITION_SIGMA_M = 0.16e-3
-
-
-def encoder_sigma_rad(description: EyeDescription) -> float:
-    """Standard deviation of Present Position's rounding to whole pulses, rad."""
-    return description.motor.rad_per_pulse / math.sqrt(12.0)
 
 
 #: Standard deviation of a tension read from Present Current at rest with the approach known, N (module doc).
