@@ -314,7 +314,9 @@ def with_pulleys(description: EyeDescription, model: str, names=None) -> EyeDesc
         keep = [index for index, name in enumerate(pulleys.names) if name in names]
         pulleys = replace(pulleys, names=tuple(pulleys.names[i] for i in keep),
                           point_m=_frozen(pulleys.point_m[keep]))
-    return replace(description, pulleys=replace(pulleys, model=model))
+    nominal = description.nominal   # a calibrated description's nominal one is routed the same way
+    return replace(description, pulleys=replace(pulleys, model=model),
+                   nominal=None if nominal is None else with_pulleys(nominal, model, names))
 
 
 def load_cables(fields: Fields) -> CableSpec:

@@ -8,7 +8,7 @@ import yaml
 
 from eye_description.calibration import (PARAMETERS, apply_calibration, load_calibration, load_tolerances,
                                          nominal_calibration, read_calibration, write_calibration)
-from eye_description.description import load_description
+from eye_description.description import load_description, with_pulleys
 from eye_description.fields import DescriptionError
 from eye_description.frames import MUSCLES
 
@@ -78,6 +78,12 @@ def test_corrections_act_as_their_definitions_say(description):
 def test_load_description_applies_an_overlay_file(nominal_file):
     calibrated = load_description(calibration=nominal_file)
     assert calibrated.calibration is not None and calibrated.calibration.robot == "nominal"
+
+
+def test_routing_a_calibrated_description_routes_its_nominal_too(nominal_file):
+    """The uncertainty screen perturbs the nominal description: it must carry the same cable routing."""
+    routed = with_pulleys(load_description(calibration=nominal_file), "fixed")
+    assert routed.pulleys.model == "fixed" and routed.nominal.pulleys.model == "fixed"
 
 
 def test_tolerances_are_the_issue_magnitudes():
