@@ -365,7 +365,8 @@ def check_silent_motor(driver, states):
     assert "cable IR" in driver.fault.message and driver.counts["silent_reads"] >= misses
 
 
-def test_a_silent_motor_does_not_blind_the_driver_to_the_others():
+def brought_up_driver_ticking():
+    """A brought-up driver on the emulated fake bus, and ``tick()``: one bus cycle a driver period later."""
     clock = EmulatedClock()
     bus, _, driver = fake_driver(clock)
     driver.bring_up()
@@ -373,6 +374,11 @@ def test_a_silent_motor_does_not_blind_the_driver_to_the_others():
     def tick():
         clock.now += PERIOD_S
         return driver.cycle()
+    return bus, driver, tick
+
+
+def test_a_silent_motor_does_not_blind_the_driver_to_the_others():
+    bus, driver, tick = brought_up_driver_ticking()
     states = silent_motor(driver, bus, driver.config.silent_misses + 3, tick)
     check_silent_motor(driver, states)
     for _ in range(25):  # it answers again: flagged no more, but the fault stays until the operator resets it
@@ -384,13 +390,7 @@ def test_a_silent_motor_does_not_blind_the_driver_to_the_others():
 def test_a_latched_fault_refuses_torque_on_and_a_second_silent_motor_latches_once():
     """While a fault is latched only the operator's reset turns the torque on; a motor falling silent then is
     reacted to once (torque off, in the fault history), not again on every cycle."""
-    clock = EmulatedClock()
-    bus, _, driver = fake_driver(clock)
-    driver.bring_up()
-
-    def tick():
-        clock.now += PERIOD_S
-        return driver.cycle()
+    bus, driver, tick = brought_up_driver_ticking()
     check_silent_motor(driver, silent_motor(driver, bus, driver.config.silent_misses + 3, tick))
     with pytest.raises(DriverError, match="torque on refused: a silent_motor fault is latched"):
         driver.set_torque(True)
