@@ -335,3 +335,31 @@ def test_closed_loop_orientations_and_torsions(ros_run, probe, eye_camera):
             assert probe.spin_until(lambda: any(_stamp(m) == stamp for m in probe.torsions))
             torsion = next(m for m in probe.torsions if _stamp(m) == stamp).position[0]
             assert math.degrees(torsion) == pytest.approx(gaze[2], abs=0.05)
+
+
+def test_lockstep_reports_each_frame_and_a_late_reader_still_gets_its_estimate(ros_run, probe, eye_camera):
+    """Lockstep: the node says it is ready (stamp 0), reports the frame it processed, and a reader that
+    matches only afterwards (a recorder DDS matched late) still receives that frame's estimates."""
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock as ClockMessage
+
+    reliable = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+    images = probe.node.create_publisher(Image, "eye_camera/image_raw", reliable)
+    done: list[int] = []
+    probe.node.create_subscription(ClockMessage, "eye/vision/frame_done",
+                                   lambda m: done.append(m.clock.sec * 10 ** 9 + m.clock.nanosec), 10)
+    estimator = ros_run("eye_vision", "torsion_estimator", "--ros-args", "-p", "lockstep:=true")
+    assert probe.spin_until(lambda: 0 in done), f"no readiness report\n{estimator.output()}"
+    stamp = 5_000_000
+    truth = from_gaze_angles(math.radians(4.0), math.radians(-2.0), 0.0)
+    images.publish(image_message(eye_camera.render(truth), "mono8", stamp))
+    assert probe.spin_until(lambda: stamp in done), f"frame not reported done\n{estimator.output()}"
+
+    late = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    received: list[QuaternionStamped] = []
+    probe.node.create_subscription(QuaternionStamped, "eye/vision/orientation", received.append, late)
+    assert probe.spin_until(lambda: any(_stamp(m) == stamp for m in received)), \
+        f"a reader matched after the frame got no estimate of it\n{estimator.output()}"
+    q = next(m for m in received if _stamp(m) == stamp).quaternion
+    error = (truth.inv() * Rotation.from_quat([q.x, q.y, q.z, q.w])).magnitude()
+    assert math.degrees(error) <= 0.2

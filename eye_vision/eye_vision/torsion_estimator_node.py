@@ -38,7 +38,8 @@ Publishes, each stamped with the image's ``header.stamp``:
 each frame (estimated or rejected) the node publishes its stamp on ``eye/vision/frame_done``
 (rosgraph_msgs/Clock), which the plant waits for before it renders the next frame
 (:mod:`eye_plant_sim.lockstep`); it first publishes 0 there once it sees the camera's publisher.
-So no frame is skipped, whatever the machine's load.
+So no frame is skipped, whatever the machine's load. The estimates are then published
+transient-local (:data:`LOCKSTEP_ESTIMATE_QOS`), so a recorder matched late still records the first ones.
 
 A frame with an unsupported encoding, zero size, a short row step or truncated data is rejected with
 an error naming the problem, counted by reason, and dropped; the node goes on. A CameraInfo that is
@@ -58,7 +59,7 @@ from geometry_msgs.msg import PoseStamped, QuaternionStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMessage
 from scipy.spatial.transform import Rotation
@@ -80,6 +81,12 @@ from .overlay import draw_overlay
 
 #: Shortest interval between two log lines about one rejection reason, s (every rejection is counted).
 REJECTION_LOG_PERIOD_S = 1.0
+#: Lockstep: QoS of the estimates (orientation, panel pose, torsion). Transient-local, so a reader this node
+#: matches late still gets the first frames' estimates: DDS matches the two ends of a topic apart, and a
+#: recorder whose subscription the graph already showed lost the first frame's estimates under load. The
+#: history (how many a late reader can still get) covers seconds of frames.
+LOCKSTEP_ESTIMATE_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                                   durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class TorsionEstimatorNode(Node):
@@ -118,9 +125,10 @@ class TorsionEstimatorNode(Node):
         self._last_frame_ns: int | None = None
         self._rate_log = RateLog(self)
         self._frame_done = self.create_publisher(ClockMessage, "eye/vision/frame_done", 10) if self._lockstep else None
-        self.orientation_publisher = self.create_publisher(QuaternionStamped, "eye/vision/orientation", 10)
-        self.panel_pose_publisher = self.create_publisher(PoseStamped, "eye/vision/panel_pose", 10)
-        self.torsion_publisher = self.create_publisher(JointState, "eye/vision/torsion", 10)
+        estimate_qos = LOCKSTEP_ESTIMATE_QOS if self._lockstep else 10
+        self.orientation_publisher = self.create_publisher(QuaternionStamped, "eye/vision/orientation", estimate_qos)
+        self.panel_pose_publisher = self.create_publisher(PoseStamped, "eye/vision/panel_pose", estimate_qos)
+        self.torsion_publisher = self.create_publisher(JointState, "eye/vision/torsion", estimate_qos)
         self.debug_publisher = self.create_publisher(Image, "eye/vision/debug_image", qos_profile_sensor_data)
         self.diagnostics_publisher = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_service(Trigger, "eye/vision/capture_reference", self._on_capture_reference)
