@@ -349,6 +349,8 @@ class DynamixelDriver:
         self._torque_before_fault = False
         self._group_failures = 0
         self.silent_ids: set[int] = set()
+        #: The last cycle's reading failed or missed a motor: the next goals hold (:meth:`_write_goals`).
+        self._blind = False
         self._goal_velocity = [0.0] * n
         self._hardware_error_read_s = -math.inf
         self._groups: dict[tuple[int, int, tuple[int, ...]], sdk.GroupSyncRead] = {}
@@ -793,8 +795,9 @@ class DynamixelDriver:
 
     def _cycle(self, now: float) -> MotorState | None:
         if self.torque_enabled:
-            self._write_goals(now)
+            self._write_goals(now, hold=self._blind)
         state = self._read_state()
+        self._blind = state is None or bool(state.silent_ids)
         config = self.config
         if now - self._hardware_error_read_s >= config.hardware_error_period_s:
             self._hardware_error_read_s = now
@@ -805,11 +808,17 @@ class DynamixelDriver:
             self._watch(state)
         return state
 
-    def _write_goals(self, now: float) -> None:
+    def _write_goals(self, now: float, hold: bool = False) -> None:
         """Move each goal towards its target, at most ``max_velocity_rad_s`` and ``max_acceleration_rad_s2``
-        (a time step of at most ``max_step_s``: after a host stall the goal does not leap), then Sync Write."""
+        (a time step of at most ``max_step_s``: after a host stall the goal does not leap), then Sync Write.
+
+        ``hold``: the last reading failed or missed a motor, so the tension monitor cannot see every cable: the
+        goals stay where they are (and restart from rest) until a full reading comes. Winding on blind, a
+        cable wound against a stiff load had reached 1.6x the maximum tension before a silent motor's fault
+        latched (its misses cost the SDK's packet timeouts, about half a second)."""
         config = self.config
-        dt = 0.0 if self._last_write_s is None else min(max(0.0, now - self._last_write_s), config.max_step_s)
+        dt = (0.0 if hold or self._last_write_s is None
+              else min(max(0.0, now - self._last_write_s), config.max_step_s))
         self._last_write_s = now
         max_current_step = config.max_current_rate_a_s * dt
         position_pulses, current_units = [], []

@@ -387,6 +387,31 @@ def test_a_silent_motor_does_not_blind_the_driver_to_the_others():
     assert "cleared silent_motor" in driver.reset_fault()
 
 
+def test_a_motor_falling_silent_stops_the_winding_while_the_monitor_cannot_see_every_cable():
+    """MR and LR wound against each other on the 4x stiffer robot (as above); 50 ms in, IR falls silent. Its
+    misses cost the SDK's packet timeouts, so its fault latches about half a second later, and until then no
+    full reading comes: the goals hold meanwhile, so the peak stays below the maximum (winding on blind, it
+    reached 1.6x the maximum)."""
+    clock = EmulatedClock()
+    bus, _, driver = fake_driver(clock)
+    driver.bring_up()
+    eye = CoupledEye(bus, stiff_cables(4.0))
+    run_coupled(driver, bus, eye, clock, 0.15)
+    command = [1.5, 1.5, 0.0, 0.0, 0.0, 0.0]
+    run_coupled(driver, bus, eye, clock, 0.05, command)
+    assert driver.fault is None
+    bus.faults.mute_ids = frozenset({4})
+    start = clock.now
+    while driver.fault is None and clock.now - start < 2.0:
+        driver.command(MUSCLES, command)
+        before = clock.now
+        clock.now += PERIOD_S
+        driver.cycle()
+        eye.advance(round((clock.now - before) / 1e-3) * 1e-3)  # the SDK's timeouts pass on the bus's clock too
+    assert driver.fault is not None and driver.fault.kind == "silent_motor" and clock.now - start > 0.3
+    assert eye.peak.max() < DESCRIPTION.cables.max_tension_n
+
+
 def test_a_latched_fault_refuses_torque_on_and_a_second_silent_motor_latches_once():
     """While a fault is latched only the operator's reset turns the torque on; a motor falling silent then is
     reacted to once (torque off, in the fault history), not again on every cycle."""
