@@ -275,7 +275,17 @@ class SingleEyeStepper:
         self._k_r = model.stiffness_n_per_m * model.radius_m
 
     def acceleration(self, linear: np.ndarray, wx: float, wy: float, wz: float, offset: np.ndarray, rotation=None):
-        """``ω̇`` as a float triple and the stretches (6,) (tension = k·stretch).
+        """``ω̇ = I⁻¹ (τ − ω × I ω)`` as a float triple, with ``τ`` from :meth:`torque`, and the stretches (6,)."""
+        (tx, ty, tz), stretch = self.torque(linear, wx, wy, wz, offset, rotation)
+        (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = self._inertia
+        hx, hy, hz = i00 * wx + i01 * wy + i02 * wz, i10 * wx + i11 * wy + i12 * wz, i20 * wx + i21 * wy + i22 * wz
+        tx, ty, tz = tx - (wy * hz - wz * hy), ty - (wz * hx - wx * hz), tz - (wx * hy - wy * hx)
+        (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = self._inertia_inverse
+        return (j00 * tx + j01 * ty + j02 * tz, j10 * tx + j11 * ty + j12 * tz, j20 * tx + j21 * ty + j22 * tz), stretch
+
+    def torque(self, linear: np.ndarray, wx: float, wy: float, wz: float, offset: np.ndarray, rotation=None):
+        """The torque on the eye (cables, damping, orbital stiffness; N·m, eye frame) as a float triple, and the
+        stretches (6,) (tension = k·stretch).
 
         ``linear`` is ``L vec(R)`` (24,), ``offset = r_s u − l0 + wrap offset``; ``rotation`` is needed
         only with a passive orbital stiffness.
@@ -297,11 +307,7 @@ class SingleEyeStepper:
         if model.orbital_stiffness_n_m_per_rad:
             phi = so3.log(rotation)
             tx, ty, tz = (np.array([tx, ty, tz]) - model.orbital_stiffness_n_m_per_rad * phi).tolist()
-        (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = self._inertia
-        hx, hy, hz = i00 * wx + i01 * wy + i02 * wz, i10 * wx + i11 * wy + i12 * wz, i20 * wx + i21 * wy + i22 * wz
-        tx, ty, tz = tx - (wy * hz - wz * hy), ty - (wz * hx - wx * hz), tz - (wx * hy - wy * hx)
-        (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = self._inertia_inverse
-        return (j00 * tx + j01 * ty + j02 * tz, j10 * tx + j11 * ty + j12 * tz, j20 * tx + j21 * ty + j22 * tz), stretch
+        return (tx, ty, tz), stretch
 
     def step(self, rotation: np.ndarray, omega, spindle_rad, dt_s: float):
         """One RKMK4 step; returns ``(rotation, omega, tensions at the start)`` like :func:`step`."""

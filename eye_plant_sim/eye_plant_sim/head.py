@@ -190,9 +190,8 @@ class CoupledStepper:
     """The RKMK4 step of :func:`coupled_step` for one eye–head pair, on plain floats and 3×3 arrays.
 
     The same scheme as :func:`coupled_step` (a test holds them together), for the plant's tick, where
-    numpy's per-call overhead dominates. The eye's internal torque comes from
-    :meth:`~eye_plant_sim.dynamics.SingleEyeStepper.acceleration` evaluated at the relative velocity
-    (``τ_int = Iₑ a_rel + ω_rel × Iₑ ω_rel``, exact). Cables through active pulleys fall back to
+    numpy's per-call overhead dominates. The eye's internal torque ``τ_int`` (cables, damping) is
+    :meth:`~eye_plant_sim.dynamics.SingleEyeStepper.torque` at the relative orientation and velocity. Cables through active pulleys fall back to
     :func:`coupled_step`.
     """
 
@@ -258,13 +257,7 @@ class CoupledStepper:
         wy = oe[1] - (r01 * ox + r11 * oy + r21 * oz)
         wz = oe[2] - (r02 * ox + r12 * oy + r22 * oz)
         linear = relative.reshape(9) @ self._linear_t
-        (ax, ay, az), _ = self._eye.acceleration(linear, wx, wy, wz, offset, relative)
-        # τ_int = Iₑ a_rel + ω_rel × Iₑ ω_rel
-        ia = _matvec(self._ie, (ax, ay, az))
-        iw = _matvec(self._ie, (wx, wy, wz))
-        tx = ia[0] + (wy * iw[2] - wz * iw[1])
-        ty = ia[1] + (wz * iw[0] - wx * iw[2])
-        tz = ia[2] + (wx * iw[1] - wy * iw[0])
+        (tx, ty, tz), _ = self._eye.torque(linear, wx, wy, wz, offset, relative)
         ie = _matvec(self._ie, oe)
         eye_acceleration = _matvec(self._ie_inv, (tx - (oe[1] * ie[2] - oe[2] * ie[1]),
                                                   ty - (oe[2] * ie[0] - oe[0] * ie[2]),
