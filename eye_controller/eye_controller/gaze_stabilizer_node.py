@@ -50,6 +50,7 @@ from eye_description.parameters import declare
 from eye_description.rate_monitor import OK, WARN
 
 from .plant_models import PlantModels
+from .targets import TargetError, checked_quaternion
 from .vor import GazeStabilizer, VorConfig
 
 IMU_QOS = QoSProfile(depth=400, reliability=ReliabilityPolicy.RELIABLE)
@@ -102,14 +103,15 @@ class GazeStabilizerNode(Node):
 
     def _on_orientation(self, message: QuaternionStamped) -> None:
         q = message.quaternion
-        values = [q.x, q.y, q.z, q.w]
-        norm = math.sqrt(sum(v * v for v in values))
-        if message.header.frame_id != HEAD_FRAME or not (math.isfinite(norm) and abs(norm - 1.0) < 1e-3):
+        try:
+            if message.header.frame_id != HEAD_FRAME:
+                raise TargetError(f"frame {message.header.frame_id!r}, not {HEAD_FRAME!r}")
+            orientation = checked_quaternion([q.x, q.y, q.z, q.w])
+        except TargetError as error:
             self.rejected["orientation_invalid"] += 1
-            self.get_logger().warn(f"dropped eye/orientation (frame {message.header.frame_id!r}, norm {norm:.6f})",
-                                   throttle_duration_sec=1.0)
+            self.get_logger().warn(f"dropped eye/orientation: {error}", throttle_duration_sec=1.0)
             return
-        self._eye = Rotation.from_quat(values).as_matrix()
+        self._eye = orientation.as_matrix()
 
     def _on_world_target(self, message: Vector3Stamped) -> None:
         direction = [message.vector.x, message.vector.y, message.vector.z]
