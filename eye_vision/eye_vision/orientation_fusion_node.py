@@ -99,7 +99,8 @@ class OrientationFusionNode(Node):
                                 (0.005, 10.0))
         self.fusion = GyroOrVision(self.filter, self._imu_timeout_s)
         diagnostics_period = p("diagnostics_period", 1.0, "s between /diagnostics messages", (0.1, 60.0))
-        self.rejected = {"imu_non_finite": 0, "imu_non_unit_orientation": 0, "imu_time_backwards": 0,
+        #: What the node itself refuses; the filter counts the IMU stamps that go back (its counters).
+        self.rejected = {"imu_non_finite": 0, "imu_non_unit_orientation": 0,
                          "head_imu_non_finite": 0, "head_imu_non_unit_orientation": 0,
                          "vision_non_unit": 0, "waiting_for_head_imu": 0}
         self._head_rate: np.ndarray | None = None
@@ -145,9 +146,7 @@ class OrientationFusionNode(Node):
         rate = message.angular_velocity
         try:
             estimate = self.fusion.add_imu(stamp_s, [rate.x, rate.y, rate.z], self._head_rate, began)
-        except ValueError as error:
-            if "not after" in str(error):
-                self.rejected["imu_time_backwards"] += 1
+        except ValueError as error:  # counted by the filter
             self.get_logger().warn(f"rejected eye/imu sample: {error}", throttle_duration_sec=1.0)
             return
         if estimate is not None:
@@ -206,6 +205,7 @@ class OrientationFusionNode(Node):
                   "vision_outliers": counters.vision_outliers, "resets": counters.resets,
                   **{f"vision_dropped.{k}": v for k, v in counters.vision_dropped.items()},
                   **{f"rejected.{k}": v for k, v in self.rejected.items()},
+                  "rejected.imu_time_backwards": counters.imu_rejected["time_backwards"],
                   "head_gyro": self._head_gyro}
         if latest is not None:
             values["eye_gyro_bias_rad_s"] = np.round(latest.eye_gyro_bias, 6).tolist()
@@ -219,7 +219,7 @@ class OrientationFusionNode(Node):
     def _publish_diagnostics(self) -> None:
         counters = self.filter.counters
         dropped = (sum(counters.vision_dropped.values()) + sum(self.rejected.values())
-                   + self.fusion.vision_out_of_order)
+                   + counters.imu_rejected["time_backwards"] + self.fusion.vision_out_of_order)
         missing = self.missing_imu()
         started = self.filter.latest is not None or self.fusion.vision_forwarded
         level = OK if started and not dropped and missing is None else WARN
