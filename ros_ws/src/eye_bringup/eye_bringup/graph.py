@@ -164,8 +164,10 @@ class NetworkSpec:
     (a lab's or a test session's choice), ``eye-graph --domain-id`` over both. ``discovery_range``
     (``ROS_AUTOMATIC_DISCOVERY_RANGE``): ``LOCALHOST`` by default, so that nothing off this machine can see
     or command the robot; ``SUBNET`` is the explicit opt-in for a second PC (vision on another machine),
-    with ``static_peers`` (``ROS_STATIC_PEERS``, addresses) where multicast does not reach it. This DDS
-    build has no security plugins (README): the network it is opened to must be trusted.
+    with ``static_peers`` (``ROS_STATIC_PEERS``, addresses) where multicast does not reach it. The profile's
+    peers replace any ``ROS_STATIC_PEERS`` of the environment (the profile says who may find the robot); the
+    runner says so when they differ. This DDS build has no security plugins (README): the network it is
+    opened to must be trusted.
     """
 
     domain_id: int = 0
@@ -508,6 +510,10 @@ class GraphRunner:
         self.log(f"profile {self.profile.name}: starting {len(self.profile.nodes)} nodes on ROS_DOMAIN_ID "
                  f"{env['ROS_DOMAIN_ID']}, discovery {env['ROS_AUTOMATIC_DISCOVERY_RANGE']}"
                  + (f", static peers {env['ROS_STATIC_PEERS']}" if env["ROS_STATIC_PEERS"] else ""))
+        inherited = os.environ.get("ROS_STATIC_PEERS", "")
+        if inherited and inherited != env["ROS_STATIC_PEERS"]:
+            self.log(f"ROS_STATIC_PEERS {inherited!r} of the environment is not used: the profile's network "
+                     f"section lists the peers ({env['ROS_STATIC_PEERS'] or 'none'})")
         for spec in self.profile.nodes:
             self._start(spec)
 
