@@ -13,8 +13,10 @@ prints messages/s and MB/s, to show the writer is not the recorder's bottleneck.
 ``eye-bag tension BAG [--json]`` replays the bag's ``eye/motor_states`` through the driver's tension monitor
 (:class:`eye_dynamixel_driver.safety.TensionMonitor`, the description's limits) and lists what it would have
 latched; where the bag holds the plant's ``eye/cable_tensions`` (a simulated run), it gives the estimate's
-error against them. Exact for a lockstep bag, whose readings come before each step's goal acts; a
-real-time bag lacks the driver's goal writes and request times, so its replay is approximate.
+error against them. It runs the monitor on the readings alone: a bag holds neither the driver's goal writes
+nor their times, so the position loop's current sawtooth between readings is not rebuilt
+(:class:`eye_dynamixel_driver.safety.TensionModel`), and the replay approximates what the driver judged;
+a lockstep bag's readings are at least free of scheduling jitter (stamped at the plant's steps).
 """
 
 from __future__ import annotations
