@@ -47,6 +47,14 @@ Sections:
   head fitted as sinusoids at the head's dominant frequency, gain ``|eye| / |head|`` and phase
   against the perfect reflex's ``−head`` (+: the eye leads), and the line of sight's drift in the
   world; its figure draws the errors and both yaws.
+- ``closed_loop`` (issue 11): the planner's landings (``/eye/planner/status`` values with ``saccade``
+  ``landing``, :mod:`eye_controller.saccade_planner_node`), trial by trial: the primary saccade's miss,
+  the final one (after at most one corrective saccade), the decision, and the **phase** the trial ran in,
+  from the planner's own values: ``before`` (correction and adaptation off), ``correction`` (correction
+  only), ``adaptation`` (adaptation on, with or without correction), each ``after calibration`` when the
+  planner's ``model`` is a calibration file. Per phase: trials, primary and final miss median and max,
+  the share of finals within the correction threshold, corrective saccades and the adaptation's updates;
+  its figure draws each trial's primary and final miss, phase beside phase.
 - ``timing``: how the run kept time, from the nodes' ``/diagnostics`` in the bag. A
   **lockstep** run (the sim profile) is on simulated time: its figures do not depend on the
   host, and the section gives the real-time factor reached and any plan that reached the driver
@@ -119,6 +127,7 @@ class Options:
     head_orientation_topic: str = "/head/orientation"
     fused_orientation_topic: str = "/eye/fused/orientation"
     target_topic: str = "/eye/target"
+    planner_status_topic: str = "/eye/planner/status"
     diagnostics_topic: str = "/diagnostics"
     detection_threshold: float = om.DEFAULT_DETECTION_THRESHOLD
     boundary_threshold: float = om.DEFAULT_BOUNDARY_THRESHOLD
@@ -205,7 +214,7 @@ def analyze(bag_path: str | Path, options: Options = Options()) -> Report:
                              options.vision_torsion_topic, options.motor_states_topic, options.motor_commands_topic,
                              options.motor_trajectory_topic, options.tensions_topic, options.twin_topic,
                              options.twin_measured_topic, options.target_topic, options.head_orientation_topic,
-                             options.fused_orientation_topic])
+                             options.fused_orientation_topic, options.planner_status_topic])
         diagnostics = [reader.deserialize(m) for m in reader.messages([options.diagnostics_topic])] \
             if options.diagnostics_topic in topics else []
     report = Report(str(bag_path))
@@ -225,6 +234,7 @@ def analyze(bag_path: str | Path, options: Options = Options()) -> Report:
     _tracking(report, data, options)
     _twin(report, data, options, custom)
     _moving_head(report, data, options)
+    _closed_loop(report, data, options)
     _timing(report, diagnostics, _first_command_s(data, options))
     return report
 
@@ -267,24 +277,83 @@ def trials(data: dict[str, Samples], options: Options) -> list[Trial]:
 
     A trial runs from its target to the next one, or to a second plan on the motor trajectory
     topic after it (the planner sends one per target: another plan is someone else's, e.g. the
-    demo's closed motor path), whichever comes first.
+    demo's closed motor path), whichever comes first; the planner's own corrective saccades
+    (its statuses with ``saccade`` ``corrective``) belong to the trial.
     """
     targets, truth = data.get(options.target_topic), data.get(options.orientation_topic)
     if targets is None or truth is None or not targets.times.size or not truth.times.size:
         return []
     plans = data.get(options.motor_trajectory_topic)
     plan_times = plans.times if plans is not None else np.zeros(0)
+    correctives = np.array([t for t, values in planner_values(data, options) if values.get("saccade") == "corrective"
+                            and values.get("accepted") == "true"])
     ends = np.r_[targets.times[1:], np.inf]
     goals = orientations(targets)
     found = []
     for k, (start, end) in enumerate(zip(targets.times, ends)):
         later_plans = plan_times[(plan_times > start) & (plan_times < end)]
-        if later_plans.size > 1:
-            end = later_plans[1]
+        own = 1 + int(np.count_nonzero((correctives > start) & (correctives < end)))
+        if later_plans.size > own:
+            end = later_plans[own]
         inside = np.flatnonzero((truth.times > start) & (truth.times < end))
         if inside.size:
             found.append(Trial(float(start), goals[k], inside))
     return found
+
+
+def planner_values(data: dict[str, Samples], options: Options) -> list[tuple[float, dict[str, str]]]:
+    """(time s, values) of each planner status in the bag (its reception time: statuses carry no stamp)."""
+    statuses = data.get(options.planner_status_topic)
+    if statuses is None:
+        return []
+    return [(float(t), {kv.key: kv.value for kv in m.values}) for t, m in zip(statuses.times, statuses.messages)]
+
+
+def landing_phase(values: dict[str, str]) -> str:
+    """The phase of a planner landing (``closed_loop`` in the module doc)."""
+    phase = ("adaptation" if values.get("adaptation_enabled") == "true"
+             else "correction" if values.get("correction_enabled") == "true" else "before")
+    return phase if values.get("model", "nominal") == "nominal" else f"{phase}, after calibration"
+
+
+def _closed_loop(report: Report, data: dict[str, Samples], options: Options) -> None:
+    landings = [values for _, values in planner_values(data, options) if values.get("saccade") == "landing"]
+    if not landings:
+        report.sections["closed_loop"] = absent(f"no landings in the planner's statuses on "
+                                                f"{options.planner_status_topic}")
+        return
+    trials: dict[int, dict] = {}
+    for values in landings:
+        trial = trials.setdefault(int(values["trial"]), {"trial": int(values["trial"]), "phase": landing_phase(values),
+                                                          "corrected": False})
+        miss = float(values["miss_deg"])
+        if values["after"] == "primary":
+            trial.update(primary_miss_deg=miss, primary_decision=values["decision"])
+        else:
+            trial["corrected"] = True
+        trial.update(final_miss_deg=miss, decision=values["decision"],
+                     threshold_deg=float(values["correction_threshold_deg"]),
+                     adaptation_updates=int(values["adaptation_updates"]))
+    rows = [t for t in trials.values() if "primary_miss_deg" in t]
+    phases: dict[str, dict] = {}
+    updates_before = 0
+    for name in dict.fromkeys(t["phase"] for t in rows):
+        inside = [t for t in rows if t["phase"] == name]
+        primary = np.array([t["primary_miss_deg"] for t in inside])
+        final = np.array([t["final_miss_deg"] for t in inside])
+        phases[name] = {"trials": len(inside),
+                        "primary_miss_deg": {"median": float(np.median(primary)), "max": float(primary.max())},
+                        "final_miss_deg": {"median": float(np.median(final)), "max": float(final.max())},
+                        "within_threshold_fraction": float(np.mean(final <= np.array([t["threshold_deg"]
+                                                                                      for t in inside]) + 1e-9)),
+                        "corrective_saccades": sum(t["corrected"] for t in inside),
+                        "faults": sum(t["decision"] in ("fault", "unsettled") for t in inside),
+                        "adaptation_updates": inside[-1]["adaptation_updates"] - updates_before,
+                        "primary_miss_per_trial_deg": primary.tolist()}
+        updates_before = inside[-1]["adaptation_updates"]
+    report.sections["closed_loop"] = {"status": "ok", "topic": options.planner_status_topic, "trials": len(rows),
+                                      "phases": phases, "items": rows}
+    report.plots["closed_loop"] = (rows,)
 
 
 def main_saccades(saccades: list[om.Saccade], runs: list[Trial], times: np.ndarray) -> list[om.Saccade]:
@@ -835,6 +904,13 @@ def summary_lines(sections: dict) -> list[str]:
                   if vor.get("status") == "ok" else f"VOR absent ({vor['reason']})")
         return f"{one('fused')}; {one('vision')}; {reflex}"
 
+    def closed_loop(section):
+        def one(name, phase):
+            return (f"{name} primary miss median {phase['primary_miss_deg']['median']:.3f} deg, final "
+                    f"{phase['final_miss_deg']['median']:.3f} / max {phase['final_miss_deg']['max']:.3f} deg, "
+                    f"{phase['corrective_saccades']} corrective saccades over {phase['trials']} trials")
+        return "; ".join(one(name, phase) for name, phase in section["phases"].items())
+
     def timing(section):
         if section["mode"] == "lockstep":
             factor = section["real_time_factor"]
@@ -854,4 +930,5 @@ def summary_lines(sections: dict) -> list[str]:
             line("vision torsion error", "torsion", vision),
             line("timing", "timing", timing)] + (
         [line("moving head", "moving_head", moving_head)] if sections.get("moving_head", {}).get("status") == "ok"
-        else [])
+        else []) + ([line("closed loop", "closed_loop", closed_loop)] if len(sections.get("closed_loop", {}).get(
+            "phases", {})) > 1 else [])

@@ -32,7 +32,17 @@ functions: :func:`eye_controller.targets.saccade_walk` and :mod:`eye_bringup.dem
    gyro-only, vision-only and fused RMS against the plant's truth) and the VOR of
    :func:`eye_controller.vor.vor_experiment` at 1 Hz over one cycle (gain and phase).
 
-Both graphs run in lockstep (:mod:`eye_plant_sim.lockstep`): the demo's conductor is a gate of
+4. **A robot that is not its model** (issue 11): the ``sim`` graph again (no camera), its plant a seeded
+   perturbed robot (``eye-sim perturb --seed`` ``--mismatch-seed``, the issue's default magnitudes)
+   and its planner the nominal one. Saccades around the corners of a rectangle of ±``--mismatch-gaze-deg``
+   (horizontal) by ±2/3 of that (vertical): one round **before** (the planner's correction and adaptation
+   off, by parameter), then ``--mismatch-rounds`` rounds with both on (**adaptation**: the primary
+   saccade's miss per trial, and the corrective saccades). The analysis's ``closed_loop`` section
+   shows the phases side by side. With ``--mismatch-calibration FILE`` (a calibration of that robot,
+   e.g. from ``eye-calibrate``) the same round runs once more on a graph whose planner plans with it
+   (its ``calibration_file``): **after calibration**, correction and adaptation off.
+
+All graphs run in lockstep (:mod:`eye_plant_sim.lockstep`): the demo's conductor is a gate of
 the plant, so the figures are those of simulated time on any machine, however slow or loaded;
 ``--real-time`` runs them on the host's clock instead, and the analysis then says whether any
 node fell behind (its ``timing`` section and banner).
@@ -47,7 +57,9 @@ with real bags; nothing is mocked.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import functools
 import datetime
 import json
 import math
@@ -64,7 +76,9 @@ import rclpy
 from builtin_interfaces.msg import Time as TimeMessage
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import QuaternionStamped
+from rcl_interfaces.srv import SetParameters
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from rosgraph_msgs.msg import Clock as ClockMessage
 from scipy.spatial.transform import Rotation
@@ -79,7 +93,7 @@ from eye_bringup.ros_interop import DDS_MATCH_SETTLE_S
 from eye_controller.execution import SETTLE_S as BATCH_SETTLE_S
 from eye_controller.plant_models import PlantModels
 from eye_controller.saccade_planner_node import LOCKSTEP_START_DELAY_S
-from eye_controller.targets import TorsionRule, saccade_walk
+from eye_controller.targets import TorsionRule, direction_from_angles, saccade_walk
 from eye_description.description import load_description
 from eye_description.frames import HEAD_FRAME, MUSCLES, torsion_from_listing
 from eye_description.messages import joint_trajectory
@@ -148,6 +162,8 @@ class Conductor(Node):
         self.targets = self.create_publisher(QuaternionStamped, "eye/target", 10)
         self.trajectories = self.create_publisher(JointTrajectory, "eye/motor_trajectory", 10)
         self.statuses: list[DiagnosticStatus] = []
+        #: How many of :attr:`statuses` the experiment has taken (:meth:`next_status`).
+        self.statuses_taken = 0
         self.truth: QuaternionStamped | None = None
         self.vision: QuaternionStamped | None = None
         self.motor_states: JointState | None = None
@@ -318,12 +334,61 @@ class Conductor(Node):
         message.quaternion.x, message.quaternion.y, message.quaternion.z, message.quaternion.w = x, y, z, w
         self.targets.publish(message)
 
+    def next_status(self, saccade: str, what: str) -> dict[str, str]:
+        """The values of the planner's next status about a ``saccade`` (primary, corrective or landing) not taken
+        yet; simulated time held until it comes. Statuses of other kinds before it are passed over."""
+        def found() -> dict[str, str] | None:
+            while self.statuses_taken < len(self.statuses):
+                values = {kv.key: kv.value for kv in self.statuses[self.statuses_taken].values}
+                self.statuses_taken += 1
+                if values.get("saccade") == saccade:
+                    return values
+            return None
+
+        values = found()
+        while values is None:
+            self._spin(lambda: self.statuses_taken < len(self.statuses), 30.0, what)
+            values = found()
+        return values
+
     def plan(self, target: Rotation) -> dict[str, str]:
         """Send ``target`` to the planner and return the values of its status (simulated time held meanwhile)."""
-        answered = len(self.statuses)
         self.send_target(target)
-        self._spin(lambda: len(self.statuses) > answered, 30.0, "the planner's status")
-        return {kv.key: kv.value for kv in self.statuses[-1].values}
+        return self.next_status("primary", "the planner's status")
+
+    def saccade(self, target: Rotation) -> list[dict[str, str]]:
+        """One closed-loop trial (:mod:`eye_controller.trial_loop`): the target, then each landing the planner
+        takes and the corrective saccade it may plan. Simulated time runs to each landing's stamp and is held
+        there until the planner has said what it does (so a corrective plan reaches the driver before its
+        start). Returns the statuses in order: the primary's, then landings and the corrective's."""
+        statuses = [self.plan(target)]
+        while statuses[-1]["accepted"] == "true":
+            check_s = float(statuses[-1]["landing_check_s"])
+            self.spin_for(max(0.0, check_s - self.now_s()))
+            statuses.append(self.next_status("landing", "the planner's landing"))
+            if statuses[-1]["decision"] != "corrective":
+                break
+            statuses.append(self.next_status("corrective", "the corrective saccade's status"))
+        return statuses
+
+    def set_planner_parameters(self, **values) -> None:
+        """Set parameters of the running planner through its set_parameters service; each must be taken."""
+        client = self.create_client(SetParameters, "/saccade_planner/set_parameters")
+        try:
+            self._spin(client.service_is_ready, 30.0, "the planner's set_parameters service")
+            future = client.call_async(SetParameters.Request(
+                parameters=[Parameter(name, value=value).to_parameter_msg() for name, value in values.items()]))
+            self._spin(future.done, 30.0, "the planner's answer to setting its parameters")
+            refused = [f"{name}: {result.reason}" for name, result in zip(values, future.result().results)
+                       if not result.successful]
+            if refused:
+                raise RuntimeError(f"eye-demo: the planner refused {refused}")
+        finally:
+            self.destroy_client(client)
+
+    def now_s(self) -> float:
+        """The reached simulated time (lockstep) or the node's clock, s."""
+        return self.reached_ns * 1e-9 if self.lockstep else self.get_clock().now().nanoseconds * 1e-9
 
     def wait_for_planner(self, timeout_s: float = 60.0) -> None:
         """Spin until the planner's diagnostics say it has the eye state, so no target meets a planner
@@ -388,6 +453,12 @@ class DemoOptions:
     camera_rate_hz: float = 5.0
     #: Run the graphs on the host's clock instead of in lockstep (timing experiments).
     real_time: bool = False
+    #: The mismatched robot (module doc, 4.): its seed, the targets' horizontal eccentricity (deg), the rounds
+    #: with correction and adaptation on (0: no mismatched run), and a calibration for the "after" stage.
+    mismatch_seed: int = 1
+    mismatch_gaze_deg: float = 12.0
+    mismatch_rounds: int = 2
+    mismatch_calibration: Path | None = None
 
 
 def _progress(total: int, desc: str):
@@ -451,13 +522,7 @@ def run_six_cable(options: DemoOptions, log: Callable[[str], None]) -> dict:
             log(f"six-cable graph up: {', '.join(runner.alive())}")
             with _progress(len(targets), "saccades") as bar:
                 for target in targets:
-                    status = conductor.plan(target)
-                    if status["accepted"] == "true":
-                        conductor.spin_for(float(status["predicted_duration_ms"]) / 1e3 + SETTLE_S)
-                        conductor.spin_until(conductor.settled, 30.0, "the eye to settle after a saccade")
-                    else:
-                        result["refusals"][status["reason"]] = result["refusals"].get(status["reason"], 0) + 1
-                        conductor.spin_for(SETTLE_S)
+                    _trial(conductor, target, result["refusals"])
                     bar.update()
             log(f"saccade programme: {len(targets)} targets sent, refusals {result['refusals'] or 'none'}")
             # Closed motor path: from wherever the programme ended to primary position, then the loops.
@@ -482,6 +547,74 @@ def run_six_cable(options: DemoOptions, log: Callable[[str], None]) -> dict:
         finally:
             conductor.close()
     return result
+
+
+def mismatch_targets(gaze_deg: float) -> list[Rotation]:
+    """The corners of the mismatched run's rectangle (module doc, 4.), Listing's law, in saccade order."""
+    rule = TorsionRule()
+    h, v = math.radians(gaze_deg), math.radians(gaze_deg) * 2.0 / 3.0
+    return [rule.target(direction_from_angles(x, y)) for x, y in ((h, v), (-h, v), (-h, -v), (h, -v))]
+
+
+def write_mismatched_robot(seed: int, path: Path) -> None:
+    """``eye-sim perturb --seed seed --out path`` (the issue's default magnitudes), its report kept beside it."""
+    from eye_plant_sim.cli import main as eye_sim
+
+    with open(path.with_suffix(".json"), "w") as report, contextlib.redirect_stdout(report):
+        if eye_sim(["perturb", "--seed", str(seed), "--out", str(path), "--json"]) != 0:
+            raise RuntimeError(f"eye-sim perturb --seed {seed} failed: {path.with_suffix('.json')}")
+
+
+def run_mismatched(options: DemoOptions, log: Callable[[str], None], calibration: Path | None = None) -> dict:
+    """The mismatched robot (module doc, 4.): with ``calibration``, the "after calibration" stage."""
+    robot = options.out / f"robot_seed{options.mismatch_seed}.yaml"
+    if not robot.exists():
+        write_mismatched_robot(options.mismatch_seed, robot)
+    stage = "mismatched_calibrated" if calibration is not None else "mismatched"
+    bag = options.out / f"{stage}_bag"
+    planner = {"correction_enabled": False, "adaptation_enabled": False}
+    if calibration is not None:
+        planner["calibration_file"] = str(calibration)
+    profile = _profile(options, bag, {"recorder": {"metadata": ["profile=sim", f"experiment={stage}",
+                                                                f"robot_file={robot}"]},
+                                      "plant_sim": {"robot_file": str(robot), "camera_rate_hz": 0.0},
+                                      "saccade_planner": planner}, exclude=("torsion_estimator",))
+    targets = mismatch_targets(options.mismatch_gaze_deg)
+    rounds = [("before", False)] if calibration is not None else \
+        [("before", False)] + [("adaptation", True)] * options.mismatch_rounds
+    result = {"bag": str(bag), "robot_file": str(robot), "calibration_file": str(calibration) if calibration else None,
+              "refusals": {}, "phases": [name for name, _ in rounds]}
+    with GraphRunner(profile, log_dir=options.out / f"logs_{stage}", sink=lambda line: None) as runner:
+        began = time.monotonic()
+        conductor = Conductor(not options.real_time)
+        try:
+            _wait_for_recorder(conductor, profile)
+            conductor.wait_for_graph()
+            conductor.wait_for_planner()
+            log(f"{stage} graph up (plant: {robot.name}): {', '.join(runner.alive())}")
+            with _progress(len(rounds) * len(targets), "mismatched trials") as bar:
+                for name, closed in rounds:
+                    conductor.set_planner_parameters(correction_enabled=closed, adaptation_enabled=closed)
+                    for target in targets:
+                        _trial(conductor, target, result["refusals"])
+                        bar.update()
+            result["timing"] = _timing(runner, conductor, began)
+            log(_timing_line(result["timing"]))
+        finally:
+            conductor.close()
+    return result
+
+
+def _trial(conductor: Conductor, target: Rotation, refusals: dict) -> list[dict[str, str]]:
+    """:meth:`Conductor.saccade` to ``target``, then until the eye is still; a refusal is counted in ``refusals``
+    and followed by :data:`SETTLE_S` of rest."""
+    statuses = conductor.saccade(target)
+    if statuses[0]["accepted"] == "true":
+        conductor.spin_until(conductor.settled, 30.0, "the eye to settle after a saccade")
+    else:
+        refusals[statuses[0]["reason"]] = refusals.get(statuses[0]["reason"], 0) + 1
+        conductor.spin_for(SETTLE_S)
+    return statuses
 
 
 def run_nori(options: DemoOptions, log: Callable[[str], None]) -> dict:
@@ -591,6 +724,37 @@ def _run_and_analyse(run: Callable[[DemoOptions, Callable[[str], None]], dict], 
     return result
 
 
+def run_mismatched_segment(options: DemoOptions, domain_id: int, began: float) -> dict:
+    """The mismatched robot's run and its analysis in DDS domain ``domain_id``; with
+    ``options.mismatch_calibration``, then the "after calibration" run in the next domain (module doc, 4.)."""
+    segment = {"nominal_model": _run_and_analyse(run_mismatched, options, domain_id, began, "the mismatched robot's",
+                                                 "report_mismatched")}
+    if options.mismatch_calibration is not None:
+        segment["calibrated_model"] = _run_and_analyse(
+            functools.partial(run_mismatched, calibration=options.mismatch_calibration), options, domain_id + 1, began,
+            "the calibrated model's", "report_mismatched_calibrated")
+    phases = {}
+    for run in segment.values():
+        section = run["analysis"]["sections"]["closed_loop"]
+        phases.update(section.get("phases", {}) if section["status"] == "ok" else {})
+    segment["phases"] = phases
+    segment["summary"] = mismatch_summary_line(options.mismatch_seed, phases,
+                                               segment["nominal_model"]["analysis"]["sections"]["tension"])
+    return segment
+
+
+def mismatch_summary_line(seed: int, phases: dict, tension: dict) -> str:
+    """The demo's summary line of the mismatched robot: each phase's primary and final miss, side by side."""
+    def one(name, phase):
+        rounds = phase["primary_miss_per_trial_deg"]
+        return (f"{name} primary {phase['primary_miss_deg']['median']:.2f}"
+                + (f" (last 4 trials {np.median(rounds[-4:]):.2f})" if name == "adaptation" else "")
+                + f", final {phase['final_miss_deg']['median']:.2f} / max {phase['final_miss_deg']['max']:.2f}")
+    slack = (f"{tension['slack_samples']} slack samples" if tension.get("status") == "ok" else "slack absent")
+    return (f"mismatched robot (eye-sim perturb --seed {seed}), miss median deg: "
+            + "; ".join(one(name, phase) for name, phase in phases.items()) + f"; {slack}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="eye-demo", description=__doc__.splitlines()[0])
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime("%Y%m%d_%H%M%S")
@@ -611,6 +775,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--head-nice", type=int, default=10, choices=range(0, 20), metavar="N",
                         help="the moving-head segment's niceness: it takes the CPU the graphs leave (default 10; "
                              "0 when the graphs are shorter than it)")
+    parser.add_argument("--mismatch-seed", type=int, default=defaults.mismatch_seed,
+                        help="seed of the mismatched robot (eye-sim perturb --seed)")
+    parser.add_argument("--mismatch-gaze-deg", type=float, default=defaults.mismatch_gaze_deg,
+                        help="horizontal eccentricity of the mismatched run's targets, deg (vertical: 2/3 of it)")
+    parser.add_argument("--mismatch-rounds", type=int, default=defaults.mismatch_rounds,
+                        help="rounds of the four targets with correction and adaptation on (0: no mismatched run)")
+    parser.add_argument("--mismatch-calibration", type=Path, default=None, metavar="YAML",
+                        help="a calibration of the mismatched robot: run its round once more with the planner "
+                             "planning with it (after calibration)")
     parser.add_argument("--real-time", action="store_true",
                         help="run the graphs on the host's clock, not in lockstep (timing experiments)")
     args = parser.parse_args(argv)
@@ -618,35 +791,45 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--head-s must exceed 1.5 s and --head-deg be in (0, 20]")
     options = DemoOptions(out=args.out.resolve(), saccades=args.saccades, seed=args.seed, loop_cycles=args.loop_cycles,
                           cycles=args.cycles, inverse_cycles=args.inverse_cycles, amplitude_deg=args.amplitude_deg,
-                          real_time=args.real_time)
+                          real_time=args.real_time, mismatch_seed=args.mismatch_seed,
+                          mismatch_gaze_deg=args.mismatch_gaze_deg, mismatch_rounds=args.mismatch_rounds,
+                          mismatch_calibration=args.mismatch_calibration.resolve() if args.mismatch_calibration
+                          else None)
     options.out.mkdir(parents=True, exist_ok=True)
     began = time.monotonic()
     log = _logger(began)
     log(f"writing to {options.out}")
     # The two runs are two graphs in two DDS domains, Nori's in a process of its own: each lockstep graph
     # waits on its messages most of the time, and the other uses the cores meanwhile.
-    nori_domain = (int(os.environ.get("ROS_DOMAIN_ID", "0")) + 1) % 233
+    domain = int(os.environ.get("ROS_DOMAIN_ID", "0"))
+    nori_domain, mismatch_domain = (domain + 1) % 233, (domain + 2) % 233
     spawn = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=1, mp_context=spawn) as pool, \
-            ProcessPoolExecutor(max_workers=1, mp_context=spawn) as head_pool:
+            ProcessPoolExecutor(max_workers=1, mp_context=spawn) as head_pool, \
+            ProcessPoolExecutor(max_workers=1, mp_context=spawn) as mismatch_pool:
         head_run = head_pool.submit(run_head_segment, args.head_s, args.head_deg, args.seed, args.head_nice)
         nori_run = pool.submit(_run_and_analyse, run_nori, options, nori_domain, began, "Nori's", "report_nori")
+        mismatch_run = (mismatch_pool.submit(run_mismatched_segment, options, mismatch_domain, began)
+                        if options.mismatch_rounds > 0 else None)
         six_cable = _run_and_analyse(run_six_cable, options, None, began, "the six-cable", "report_six_cable")
         nori = nori_run.result()
         head = head_run.result()
+        mismatched = mismatch_run.result() if mismatch_run is not None else None
         log(f"moving-head segment took {head['wall_s']:.1f} s beside the graphs")
     both = lambda k: (f"six-cable {six_cable['analysis']['summary'][k].split(': ', 1)[1]}; "
                       f"Nori {nori['analysis']['summary'][k].split(': ', 1)[1]}")
     summary = (six_cable["analysis"]["summary"][:4] + [f"vision torsion error: {both(4)}", f"timing: {both(5)}"]
-               + head["summary"])
+               + head["summary"] + ([mismatched["summary"]] if mismatched is not None else []))
     document = {"elapsed_s": time.monotonic() - began, "summary": summary, "six_cable": six_cable, "nori": nori,
-                "moving_head": head}
+                "moving_head": head, "mismatched": mismatched}
     from eye_bringup.report import jsonable
 
     (options.out / "demo.json").write_text(json.dumps(jsonable(document), indent=1))
     print()
-    print(f"bags:    {six_cable['bag']}  {nori['bag']}")
-    print(f"reports: {six_cable['analysis']['html']}  {nori['analysis']['html']}")
+    runs = [six_cable, nori] + ([] if mismatched is None else
+                                [run for key, run in mismatched.items() if key.endswith("_model")])
+    print(f"bags:    {'  '.join(run['bag'] for run in runs)}")
+    print(f"reports: {'  '.join(run['analysis']['html'] for run in runs)}")
     print(f"numbers: {options.out / 'demo.json'}")
     for line in summary:
         print(f"  {line}")

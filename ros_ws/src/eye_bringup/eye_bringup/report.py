@@ -158,10 +158,27 @@ def _moving_head_figure(path: Path, series: dict) -> None:
     _save(figure, path)
 
 
+def _closed_loop_figure(path: Path, rows) -> None:
+    figure, axis = _figure((8, 3.5))
+    for phase in dict.fromkeys(row["phase"] for row in rows):
+        inside = [(k, row) for k, row in enumerate(rows, 1) if row["phase"] == phase]
+        line, = axis.plot([k for k, _ in inside], [row["primary_miss_deg"] for _, row in inside], "o-", label=
+                          f"{phase}: primary")
+        axis.plot([k for k, _ in inside], [row["final_miss_deg"] for _, row in inside], "x", color=line.get_color(),
+                  label=f"{phase}: after correction")
+    axis.axhline(rows[-1]["threshold_deg"], color="grey", linestyle=":", label="correction threshold")
+    axis.set_xlabel("trial")
+    axis.set_ylabel("miss, deg")
+    axis.set_yscale("log")
+    axis.set_title("Landing error per trial: primary saccade and after at most one corrective saccade")
+    axis.legend(fontsize=7)
+    _save(figure, path)
+
+
 #: The figure of each plot in :attr:`Report.plots`, drawn into ``<name>.png``.
 _FIGURES = {"speed": _speed_figure, "main_sequence": _main_sequence_figure, "listing": _listing_figure,
             "torsion": _torsion_figure, "tension": _tension_figure, "tracking": _tracking_figure,
-            "twin": _twin_figure, "moving_head": _moving_head_figure}
+            "twin": _twin_figure, "moving_head": _moving_head_figure, "closed_loop": _closed_loop_figure}
 
 
 def _figures(report: Report, out: Path) -> dict[str, str]:
@@ -177,6 +194,7 @@ _TITLES = {"bag": "Bag", "saccades": "Saccades", "main_sequence": "Main sequence
            "final_error": "Final error", "torsion": "Torsion: plant truth vs vision",
            "tension": "Tension and slack", "tracking": "Command tracking", "twin": "Digital twin",
            "moving_head": "Moving head: fused orientation and VOR",
+           "closed_loop": "Closed loop: corrective saccades and adaptation, phase by phase",
            "timing": "Timing"}
 _SECTION_FIGURES = {"saccades": "speed"}
 
