@@ -24,6 +24,7 @@
   <exec_depend>python3-clarabel-pip</exec_depend>
   <exec_depend>python3-daqp-pip</exec_depend>
 
+  <test_depend>builtin_interfaces</test_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-yaml</test_depend>

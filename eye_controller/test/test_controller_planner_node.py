@@ -1,4 +1,5 @@
-"""The saccade_planner node over real DDS: a target in, a timed trajectory within the limits and a status out."""
+"""The saccade_planner node over real DDS: a target in, a timed trajectory within the limits and a status out;
+in real time, the landing it takes on message stamps, the corrective saccade and the adaptation (issue 11)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,10 @@ import time
 import numpy as np
 import pytest
 
+from scipy.spatial.transform import Rotation
+
 from eye_controller.plant_models import PlantModels
+from eye_controller.targets import TorsionRule
 from eye_description.description import load_description
 from eye_description.frames import MUSCLES
 
@@ -36,11 +40,14 @@ def probe(ros_node):
     return node
 
 
-def quaternion_msg(xyzw):
+def quaternion_msg(xyzw, stamp_s: float = 0.0):
+    from builtin_interfaces.msg import Time
     from geometry_msgs.msg import QuaternionStamped
 
     msg = QuaternionStamped()
     msg.header.frame_id = "head"
+    nanoseconds = int(round(stamp_s * 1e9))
+    msg.header.stamp = Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
     msg.quaternion.x, msg.quaternion.y, msg.quaternion.z, msg.quaternion.w = (float(v) for v in xyzw)
     return msg
 
@@ -62,6 +69,7 @@ def set_parameter(probe, wait_for, name, value) -> bool:
     client = probe.create_client(SetParameters, "/saccade_planner/set_parameters")
     assert client.wait_for_service(timeout_sec=TIMEOUT_S)
     parameter_value = (ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=value) if isinstance(value, str)
+                       else ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value) if isinstance(value, bool)
                        else ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value)))
     future = client.call_async(SetParameters.Request(parameters=[Parameter(name=name, value=parameter_value)]))
     wait_for(future.done, TIMEOUT_S, f"the answer to setting {name}")
@@ -142,5 +150,45 @@ def test_planner_node_plans_refuses_and_keeps_running(ros_run, probe, wait_for):
     assert set_parameter(probe, wait_for, "torsion_mode", "sideways") is False
     assert set_parameter(probe, wait_for, "pulleys", "fixed") is False     # the routing is fixed at start
     assert set_parameter(probe, wait_for, "weight_energy", 5.0) is True
+    assert set_parameter(probe, wait_for, "correction_threshold_rad", -0.1) is False   # outside its range
     assert "dropped eye/target" in node.output()
+
+    # The closed loop in real time: a landing 1° off the target, stamped after the plan's settling, gets one
+    # corrective saccade to the corrected aim; with correction off, none, but adaptation learns.
+    primary = np.array([1.0, 0.0, 0.0])
+    for correct in (True, False):
+        assert set_parameter(probe, wait_for, "correction_enabled", correct) is True
+        send_orientation()
+        statuses, trajectories = len(probe.statuses), len(probe.trajectories)
+        direction = np.array([1.0, -0.1, 0.05]) / np.linalg.norm([1.0, -0.1, 0.05])
+        probe.gaze_pub.publish(gaze_msg(direction))
+        wait_for(lambda: len(probe.trajectories) > trajectories and len(probe.statuses) > statuses, TIMEOUT_S,
+                 "a primary plan")
+        plan = values(probe.statuses[statuses])
+        assert plan["saccade"] == "primary" and plan["trial"] and plan["aim_correction_deg"] is not None
+        target = TorsionRule().target(direction, start=Rotation.identity())
+        landed = target * Rotation.from_rotvec(np.radians([0.0, 1.0, 0.0]))
+        check_s = float(plan["landing_check_s"])
+        for stamp_s in (check_s - 0.15, check_s + 0.01):             # still over the last 0.1 s
+            probe.orientation_pub.publish(quaternion_msg(landed.as_quat(), stamp_s))
+            time.sleep(0.1)                                           # the state's QoS keeps only the newest
+        wait_for(lambda: any(values(s).get("saccade") == "landing" for s in probe.statuses[statuses + 1:]), TIMEOUT_S,
+                 "the landing's status")
+        landing = next(values(s) for s in probe.statuses[statuses + 1:] if values(s).get("saccade") == "landing")
+        assert landing["after"] == "primary" and float(landing["miss_deg"]) == pytest.approx(1.0, abs=1e-3)
+        assert landing["settled"] == "true" and landing["correction_enabled"] == str(correct).lower()
+        if correct:
+            assert landing["decision"] == "corrective" and landing["adaptation_updated"] == "false"
+            wait_for(lambda: len(probe.trajectories) > trajectories + 1, TIMEOUT_S, "the corrective trajectory")
+            wait_for(lambda: any(values(s).get("saccade") == "corrective" for s in probe.statuses), TIMEOUT_S,
+                     "the corrective saccade's status")
+            corrective = next(values(s) for s in probe.statuses if values(s).get("saccade") == "corrective")
+            assert corrective["accepted"] == "true" and corrective["trial"] == plan["trial"]
+            assert float(corrective["aim_correction_deg"]) == pytest.approx(1.0, abs=0.01)
+        else:
+            assert landing["decision"] == "correction_off" and landing["adaptation_updated"] == "true"
+            assert int(landing["adaptation_updates"]) == 1
+            assert len(probe.trajectories) == trajectories + 1
+    probe.orientation_pub.publish(quaternion_msg([0.0, 0.0, 0.0, 0.0], check_s + 0.02))   # not a rotation: dropped
+    wait_for(lambda: node.output().count("dropped eye/orientation") >= 1, TIMEOUT_S, "the bad landing logged")
     assert node.stop() == 0, node.output()
