@@ -46,7 +46,7 @@ Status values (``eye/planner/status``): every plan has ``saccade`` (``primary`` 
 aim planned to: the adaptation's on a primary, the correction's on a corrective saccade),
 ``adaptation_kept_fraction``, ``landing_check_s`` (the stamp at which the landing is taken, s;
 "nan" when no landing is awaited) and ``model``. A **landing** status (``saccade`` ``landing``,
-level OK, WARN for a fault or an eye that still moved) has ``trial``, ``after`` (the saccade it
+level OK, WARN for a fault, an eye that still moved or motors another node has commanded since) has ``trial``, ``after`` (the saccade it
 follows), ``miss_deg``, ``primary_miss_deg``, ``settled``, ``decision`` (one of
 :data:`eye_controller.trial_loop.DECISIONS`), ``correction_enabled``, ``adaptation_enabled``,
 ``adaptation_updated``, ``adaptation_updates``, ``adaptation_max_correction_deg``, ``stamp_s`` and
@@ -94,7 +94,7 @@ from eye_controller.plant_models import HeldEquilibrium, PlantModels
 from eye_controller.qp import SOLVERS
 from eye_controller.targets import (TargetError, TorsionRule, check_quaternion, checked_direction,
                                    checked_quaternion, direction_from_angles)
-from eye_controller.trial_loop import SETTLED_WINDOW_S, Aim, LoopSettings, TrialLoop, still
+from eye_controller.trial_loop import HELD_TOLERANCE_RAD, SETTLED_WINDOW_S, Aim, LoopSettings, TrialLoop, still
 from eye_description import diagnostics
 from eye_description.description import PULLEY_MODELS, with_pulleys
 from eye_description.frames import HEAD_FRAME, MUSCLES
@@ -152,8 +152,9 @@ class SaccadePlannerNode(Node):
         self._landing_topic = self._param("landing_topic")
         #: (stamp ns, checked quaternion) of the landing topic's latest samples.
         self._landings: collections.deque = collections.deque(maxlen=STATE_HISTORY)
-        #: The stamp (ns) at which the awaited saccade's landing is taken, or None.
+        #: The stamp (ns) at which the awaited saccade's landing is taken, or None, and the last command it holds.
         self._landing_due_ns: int | None = None
+        self._held_command: np.ndarray | None = None
         self._orientation: tuple[float, float, float, float] | None = None   # checked (x, y, z, w)
         self._spindle_rad: np.ndarray | None = None
         #: Lockstep: (stamp ns, value) of the latest eye orientations and spindle angles, and the
@@ -377,7 +378,8 @@ class SaccadePlannerNode(Node):
                 and self._orientations[-1][0] >= head and self._spindle_history[-1][0] >= head
             due = self._landing_due_ns
             if due is not None and (head is None or due <= head):
-                sample = next(((t, q) for t, q in self._landings if t >= due), None)
+                sample = None if not self._landings or self._landings[-1][0] < due else \
+                    next((t, q) for t, q in self._landings if t >= due)
                 if sample is not None and self._spindle_history and self._spindle_history[-1][0] >= sample[0]:
                     self._take_landing(*sample, self._at(self._spindle_history, sample[0]))
                     continue
@@ -433,6 +435,7 @@ class SaccadePlannerNode(Node):
         self._trajectory_pub.publish(joint_trajectory(MUSCLES, times, commands, start))
         self._last_target = self._plant.equilibrium(plan.target)
         self.counts["accepted"] += 1
+        self._held_command = commands[-1]
         start_ns = Time.from_msg(start).nanoseconds if start is not None else self.get_clock().now().nanoseconds
         self._landing_due_ns = start_ns + int(round(1e9 * (float(times[-1]) + self._loop.settings.settle_s)))
         if aim is not None:
@@ -448,7 +451,8 @@ class SaccadePlannerNode(Node):
             return
         earlier = self._at(self._landings, stamp_ns - int(1e9 * SETTLED_WINDOW_S))
         landed = Rotation.from_quat(quaternion)
-        landing = self._loop.landed(landed, earlier is not None and still(Rotation.from_quat(earlier), landed))
+        held = spindle_rad is None or float(np.max(np.abs(spindle_rad - self._held_command))) <= HELD_TOLERANCE_RAD
+        landing = self._loop.landed(landed, earlier is not None and still(Rotation.from_quat(earlier), landed), held)
         self._publish_landing(landing, stamp_ns)
         if landing.corrective is None:
             return
@@ -496,7 +500,7 @@ class SaccadePlannerNode(Node):
         self._status_pub.publish(status)
 
     def _publish_landing(self, landing, stamp_ns: int) -> None:
-        """A landing's status (module doc): OK, or WARN for a fault or an eye that still moved."""
+        """A landing's status (module doc): OK, or WARN for a fault, an eye that still moved or motors not held."""
         settings, adaptation = self._loop.settings, self._loop.adaptation.summary()
         values = {"saccade": "landing", "trial": landing.trial, "after": landing.after,
                   "miss_deg": f"{math.degrees(landing.miss_rad):.4f}",
@@ -508,7 +512,7 @@ class SaccadePlannerNode(Node):
                   "adaptation_updates": adaptation["updates"],
                   "adaptation_max_correction_deg": f"{adaptation['max_correction_deg']:.4f}",
                   "stamp_s": f"{1e-9 * stamp_ns:.9f}", "landing_topic": self._landing_topic, "model": self._model_name}
-        level = WARN if landing.decision in ("fault", "unsettled") else OK
+        level = WARN if landing.decision in ("fault", "unsettled", "not_held") else OK
         if level == WARN:
             self.get_logger().warning(f"trial {landing.trial}: landed {values['miss_deg']} deg off after the "
                                       f"{landing.after} saccade: {landing.decision}")

@@ -11,14 +11,15 @@ holds what it decides, on the mechanisms of :mod:`eye_controller.closed_loop`:
 2. :meth:`TrialLoop.landed`: the measured orientation when the saccade has settled (the node
    looks :attr:`LoopSettings.settle_s` after the plan's last command, on message stamps), and
    whether the eye was still then (it turned less than :data:`SETTLED_ANGLE_RAD` over the last
-   :data:`SETTLED_WINDOW_S`). After the primary: if the miss exceeds the threshold (and is
+   :data:`SETTLED_WINDOW_S`), and whether the motors still held the saccade's last command (within
+   :data:`HELD_TOLERANCE_RAD`: else another node has commanded them since). After the primary: if the miss exceeds the threshold (and is
    plausible, :func:`~eye_controller.closed_loop.plausible`) and correction is on, one
    **corrective** saccade to :func:`~eye_controller.closed_loop.corrected_aim` ``T L⁻¹ A``, from
    the aim the motors hold. After a corrective saccade the trial ends: at most one per trial.
 3. When a trial ends (its last landing, or a corrective saccade that could not be planned,
    :meth:`TrialLoop.corrective_refused`), adaptation, when on, learns from its last landing:
    the network moves toward ``T L⁻¹ A`` of the last saccade (normalised LMS). A landing that was
-   not still, or a miss beyond the plausible (a fault: a slack cable, an eye that escaped), is
+   not still or not held, or a miss beyond the plausible (a fault: a slack cable, an eye that escaped), is
    neither corrected nor learnt from.
 
 Every landing's decision is one of :data:`DECISIONS`.
@@ -42,6 +43,9 @@ from eye_controller.execution import SETTLE_S
 #: --seed 1``): a stricter rule would refuse to correct most of its misses.
 SETTLED_ANGLE_RAD = math.radians(0.5)
 SETTLED_WINDOW_S = 0.1
+#: The motors count as holding a saccade's last command within this, rad: four times the largest steady error of
+#: a loaded XM430 in position mode at the planner's equilibria (0.005–0.0065 rad, measured on the nonlinear plant).
+HELD_TOLERANCE_RAD = 0.02
 
 #: What a landing leads to: a corrective saccade, or the trial's end and why.
 DECISIONS = {
@@ -52,6 +56,8 @@ DECISIONS = {
     "final": "the corrective saccade's landing: at most one per trial",
     "fault": f"a miss beyond {math.degrees(PLAUSIBLE_MISS_RAD):g} deg is a fault, neither corrected nor learnt from",
     "unsettled": "the eye still moved at the landing: neither corrected nor learnt from",
+    "not_held": "the motors no longer held the saccade's last command (another node commanded them): neither "
+                "corrected nor learnt from",
 }
 
 
@@ -119,7 +125,7 @@ class TrialLoop:
         self.adaptation = adaptation if adaptation is not None else AimAdaptation()
         self.trials = 0
         self.counts = {"corrective_saccades": 0, "corrective_refusals": 0, "landings": 0, "faults": 0,
-                       "unsettled": 0, "superseded": 0}
+                       "unsettled": 0, "not_held": 0, "superseded": 0}
         #: The saccade in flight whose landing the trial waits for; the primary's miss, rad; the last
         #: landing (its aim and orientation), which a refused corrective saccade leaves the trial on.
         self._awaiting: Aim | None = None
@@ -152,8 +158,9 @@ class TrialLoop:
         if aim.saccade == "corrective":
             self.counts["corrective_saccades"] += 1
 
-    def landed(self, landed: Rotation, settled: bool) -> Landing:
-        """The awaited saccade's landing at ``landed`` (module doc, 2.–3.)."""
+    def landed(self, landed: Rotation, settled: bool, held: bool = True) -> Landing:
+        """The awaited saccade's landing at ``landed`` (module doc, 2.–3.); ``held``: the motors still held its
+        last command."""
         aim = self._awaiting
         if aim is None:
             raise RuntimeError("no saccade awaits a landing")
@@ -163,8 +170,11 @@ class TrialLoop:
         self._last_landing = (aim, landed)
         if aim.saccade == "primary":
             self._primary_miss_rad = miss
-        sound = settled and plausible(aim.target, landed)
-        if not settled:
+        sound = settled and held and plausible(aim.target, landed)
+        if not held:
+            decision = "not_held"
+            self.counts["not_held"] += 1
+        elif not settled:
             decision = "unsettled"
             self.counts["unsettled"] += 1
         elif not sound:

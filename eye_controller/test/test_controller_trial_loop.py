@@ -105,12 +105,15 @@ def test_on_its_own_model_the_eye_lands_within_the_threshold(setup):
 def test_faults_and_moving_eyes_are_neither_corrected_nor_learnt_from(setup):
     planner, _, _, _, target = setup
     loop = TrialLoop(lambda aim: planner.plant.equilibrium(aim).feasible)
-    for landed, settled, decision in ((target * Rotation.from_rotvec([0.0, 1.5 * PLAUSIBLE_MISS_RAD, 0.0]), True,
-                                       "fault"), (target * Rotation.from_rotvec([0.0, 0.02, 0.0]), False, "unsettled")):
+    small = target * Rotation.from_rotvec([0.0, 0.02, 0.0])
+    cases = ((target * Rotation.from_rotvec([0.0, 1.5 * PLAUSIBLE_MISS_RAD, 0.0]), True, True, "fault"),
+             (small, False, True, "unsettled"), (small, True, False, "not_held"))
+    for landed, settled, held, decision in cases:
         loop.planned(loop.primary_aim(target))
-        landing = loop.landed(landed, settled)
+        landing = loop.landed(landed, settled, held)
         assert landing.decision == decision and landing.corrective is None and not landing.adaptation_updated
-    assert loop.adaptation.updates == 0 and loop.counts["faults"] == 1 and loop.counts["unsettled"] == 1
+    assert loop.adaptation.updates == 0 and loop.counts["faults"] == loop.counts["unsettled"] == 1
+    assert loop.counts["not_held"] == 1
     with pytest.raises(RuntimeError):
         loop.landed(target, True)                                 # no saccade awaits a landing
     with pytest.raises(ValueError):

@@ -347,7 +347,7 @@ def _closed_loop(report: Report, data: dict[str, Samples], options: Options) -> 
                         "within_threshold_fraction": float(np.mean(final <= np.array([t["threshold_deg"]
                                                                                       for t in inside]) + 1e-9)),
                         "corrective_saccades": sum(t["corrected"] for t in inside),
-                        "faults": sum(t["decision"] in ("fault", "unsettled") for t in inside),
+                        "faults": sum(t["decision"] in ("fault", "unsettled", "not_held") for t in inside),
                         "adaptation_updates": inside[-1]["adaptation_updates"] - updates_before,
                         "primary_miss_per_trial_deg": primary.tolist()}
         updates_before = inside[-1]["adaptation_updates"]

@@ -525,10 +525,9 @@ def run_six_cable(options: DemoOptions, log: Callable[[str], None]) -> dict:
                     _trial(conductor, target, result["refusals"])
                     bar.update()
             log(f"saccade programme: {len(targets)} targets sent, refusals {result['refusals'] or 'none'}")
-            # Closed motor path: from wherever the programme ended to primary position, then the loops.
-            conductor.plan(TorsionRule().primary_orientation)
-            conductor.spin_for(SETTLE_S)
-            conductor.spin_until(conductor.settled, 30.0, "the eye to settle at primary position")
+            # Closed motor path: from wherever the programme ended to primary position (the planner's trial
+            # ended: its landing taken), then the loops.
+            _trial(conductor, TorsionRule().primary_orientation, result["refusals"])
             start = _rotation(conductor.truth)
             for _ in range(options.loop_cycles):
                 conductor.trajectories.publish(joint_trajectory(MUSCLES, loop_times, loop_commands,
