@@ -78,10 +78,14 @@ class OperatingPoint:
     extra_state: np.ndarray
 
 
+#: The default tension floor of the planner's resting equilibria above the minimum tension, N.
+EQUILIBRIUM_MARGIN_N = 0.5
+
+
 class PlantModels:
     """Equilibria and linear models of one eye description (module doc)."""
 
-    def __init__(self, description: EyeDescription, path: str = "wrapped", equilibrium_margin_n: float = 0.5,
+    def __init__(self, description: EyeDescription, path: str = "wrapped", equilibrium_margin_n: float = EQUILIBRIUM_MARGIN_N,
                  uncertainty_z: float = 0.0):
         if not 0.0 <= equilibrium_margin_n < np.min(description.cables.pretension_n):
             raise ValueError(f"equilibrium_margin_n must be in [0, pretension), got {equilibrium_margin_n}")

@@ -90,7 +90,7 @@ from eye_controller.closed_loop import CORRECTION_THRESHOLD_RAD, PLAUSIBLE_MISS_
 from eye_controller.execution import SETTLE_S
 from eye_controller.optimal_control import CostWeights
 from eye_controller.planner import PlannerConfig, SaccadePlan, SaccadePlanner, UnsafeTrajectory
-from eye_controller.plant_models import HeldEquilibrium, PlantModels
+from eye_controller.plant_models import EQUILIBRIUM_MARGIN_N, HeldEquilibrium, PlantModels
 from eye_controller.qp import SOLVERS
 from eye_controller.targets import (TargetError, TorsionRule, check_quaternion, checked_direction,
                                    checked_quaternion, direction_from_angles)
@@ -124,8 +124,6 @@ REAL_TIME_STATE_QOS = QoSProfile(depth=1, reliability=qos_profile_sensor_data.re
                                  durability=qos_profile_sensor_data.durability)
 #: Shortest interval between two log lines about bad input, s (every message is still counted).
 BAD_INPUT_LOG_PERIOD_S = 1.0
-#: The planner's tension floor of its target equilibria above the minimum by default, N (PlantModels' default).
-EQUILIBRIUM_MARGIN_N = 0.5
 #: The closed loop's switches and threshold, parameter name → LoopSettings field.
 _LOOP_PARAMETERS = {"correction_enabled": "correct", "adaptation_enabled": "adapt",
                     "correction_threshold_rad": "threshold_rad", "settle_s": "settle_s"}
