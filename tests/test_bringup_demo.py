@@ -131,4 +131,4 @@ def test_on_a_mismatched_robot_the_closed_loop_corrects_and_adapts_only_when_swi
     assert all(row["corrected"] or row["primary_miss_deg"] <= row["threshold_deg"] for row in rows)
     assert adaptation["final_miss_deg"]["median"] < 0.5 * before["final_miss_deg"]["median"]
     tension = document["mismatched"]["nominal_model"]["analysis"]["sections"]["tension"]
-    assert tension["status"] == "ok" and tension["slack_samples"] == 0
+    assert tension["status"] == "ok" and tension["min_tension_n"] == 0.5 and tension["slack_samples"] == 0

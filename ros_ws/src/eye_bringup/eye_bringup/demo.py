@@ -574,8 +574,9 @@ def run_mismatched(options: DemoOptions, log: Callable[[str], None], calibration
     planner = {"correction_enabled": False, "adaptation_enabled": False}
     if calibration is not None:
         planner["calibration_file"] = str(calibration)
+    minimum = PlantModels(load_description()).model.min_tension_n
     profile = _profile(options, bag, {"recorder": {"metadata": ["profile=sim", f"experiment={stage}",
-                                                                f"robot_file={robot}"]},
+                                                                f"robot_file={robot}", f"min_tension_n={minimum:g}"]},
                                       "plant_sim": {"robot_file": str(robot), "camera_rate_hz": 0.0},
                                       "saccade_planner": planner}, exclude=("torsion_estimator",))
     targets = mismatch_targets(options.mismatch_gaze_deg)
