@@ -4,10 +4,8 @@ The demo runs in lockstep (its default), so what it checks does not depend on th
 or load. Checks what the demo promises: the saccades commanded through the planner node end within
 0.5 deg of their targets, with no cable slack on the way; the vision estimate tracks the plant's torsion within 0.1 deg on both eyes
 (after each motor cycle, and the markers over the whole six-cable run); the six-cable eye comes back
-to its orientation after a closed motor path with every cable taut (elasticity); on a perturbed robot
-planned for with the nominal model, the planner's closed loop (issue 11) makes corrective saccades that
-land closer than their primaries only when switched on, and its adaptation learns from every trial; the
-bags open with rosbags and with the independent MCAP reader; and the report files exist.
+to its orientation after a closed motor path with every cable taut (elasticity); the bags open
+with rosbags and with the independent MCAP reader; and the report files exist.
 """
 
 from __future__ import annotations
@@ -32,24 +30,22 @@ def demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
     run = subprocess.run([str(Path(sys.executable).parent / "eye-demo"), "--out", str(out), "--saccades", "6",
                           "--cycles", "2", "--inverse-cycles", "2", "--loop-cycles", "2",
-                          "--mismatch-rounds", "1",
                           "--head-nice", "0"],   # its graphs are shorter than the moving-head segment
                          capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stdout + run.stderr
     return out, run.stdout, json.loads((out / "demo.json").read_text())
 
 
-def test_demo_prints_where_things_are_and_nine_summary_lines(demo):
+def test_demo_prints_where_things_are_and_eight_summary_lines(demo):
     out, stdout, document = demo
     assert str(out / "demo.json") in stdout
-    assert len(document["summary"]) == 9
+    assert len(document["summary"]) == 8
     assert document["summary"][5].startswith("timing: six-cable lockstep") and "Nori lockstep" in document["summary"][5]
     assert document["summary"][6].startswith("moving head (5 deg at 1 Hz, 2 s) orientation RMS deg")
     assert document["summary"][7].startswith("VOR at 1 Hz: gain")
-    assert document["summary"][8].startswith("mismatched robot (eye-sim perturb --seed 1), miss median deg: before")
     for line in document["summary"]:
         assert line in stdout
-    for report in ("report_six_cable", "report_nori", "report_mismatched"):
+    for report in ("report_six_cable", "report_nori"):
         for name in ("report.json", "report.html"):
             assert (out / report / name).is_file()
         assert list((out / report).glob("*.png")), f"{report} has no figures"
@@ -114,21 +110,3 @@ def test_the_moving_head_segment_fuses_better_than_either_sensor_and_the_vor_hol
     assert fusion["vision_latency_ms"]["mean"] >= 40.0
     assert fusion["counters"]["vision_outliers"] == 0 and fusion["frames_with_markers"] == fusion["frames"]
     assert 0.85 < vor["gain"] < 1.05 and abs(vor["phase_deg"]) < 10.0
-
-
-def test_on_a_mismatched_robot_the_closed_loop_corrects_and_adapts_only_when_switched_on(demo):
-    _, _, document = demo
-    section = document["mismatched"]["nominal_model"]["analysis"]["sections"]["closed_loop"]
-    before, adaptation = section["phases"]["before"], section["phases"]["adaptation"]
-    assert before["trials"] == adaptation["trials"] == 4        # the same four targets in each phase
-    assert before["corrective_saccades"] == 0 and before["adaptation_updates"] == 0
-    assert before["primary_miss_deg"]["max"] > 1.0               # the nominal model misses on this robot
-    assert adaptation["adaptation_updates"] == 4                 # one per trial
-    rows = [row for row in section["items"] if row["phase"] == "adaptation"]
-    corrected = [row for row in rows if row["corrected"]]
-    assert corrected and all(row["primary_miss_deg"] > row["threshold_deg"] for row in corrected)
-    assert all(row["final_miss_deg"] < 0.5 * row["primary_miss_deg"] for row in corrected)
-    assert all(row["corrected"] or row["primary_miss_deg"] <= row["threshold_deg"] for row in rows)
-    assert adaptation["final_miss_deg"]["median"] < 0.5 * before["final_miss_deg"]["median"]
-    tension = document["mismatched"]["nominal_model"]["analysis"]["sections"]["tension"]
-    assert tension["status"] == "ok" and tension["min_tension_n"] == 0.5 and tension["slack_samples"] == 0

@@ -35,7 +35,7 @@ functions: :func:`eye_controller.targets.saccade_walk` and :mod:`eye_bringup.dem
 4. **A robot that is not its model** (issue 11): the ``sim`` graph again (no camera), its plant a seeded
    perturbed robot (``eye-sim perturb --seed`` ``--mismatch-seed``, the issue's default magnitudes)
    and its planner the nominal one. Saccades around the corners of a rectangle of ±``--mismatch-gaze-deg``
-   (horizontal) by ±2/3 of that (vertical): one round **before** (the planner's correction and adaptation
+   (horizontal) by ±2/3 of that (vertical), the first ``--mismatch-targets`` of them: one round **before** (the planner's correction and adaptation
    off, by parameter), then ``--mismatch-rounds`` rounds with both on (**adaptation**: the primary
    saccade's miss per trial, and the corrective saccades). The analysis's ``closed_loop`` section
    shows the phases side by side. With ``--mismatch-calibration FILE`` (a calibration of that robot,
@@ -458,6 +458,7 @@ class DemoOptions:
     mismatch_seed: int = 1
     mismatch_gaze_deg: float = 12.0
     mismatch_rounds: int = 2
+    mismatch_targets: int = 4
     mismatch_calibration: Path | None = None
 
 
@@ -579,7 +580,7 @@ def run_mismatched(options: DemoOptions, log: Callable[[str], None], calibration
                                                                 f"robot_file={robot}", f"min_tension_n={minimum:g}"]},
                                       "plant_sim": {"robot_file": str(robot), "camera_rate_hz": 0.0},
                                       "saccade_planner": planner}, exclude=("torsion_estimator",))
-    targets = mismatch_targets(options.mismatch_gaze_deg)
+    targets = mismatch_targets(options.mismatch_gaze_deg)[:options.mismatch_targets]
     rounds = [("before", False)] if calibration is not None else \
         [("before", False)] + [("adaptation", True)] * options.mismatch_rounds
     result = {"bag": str(bag), "robot_file": str(robot), "calibration_file": str(calibration) if calibration else None,
@@ -739,16 +740,17 @@ def run_mismatched_segment(options: DemoOptions, domain_id: int, began: float) -
         phases.update(section.get("phases", {}) if section["status"] == "ok" else {})
     segment["phases"] = phases
     segment["summary"] = mismatch_summary_line(options.mismatch_seed, phases,
-                                               segment["nominal_model"]["analysis"]["sections"]["tension"])
+                                               segment["nominal_model"]["analysis"]["sections"]["tension"],
+                                               options.mismatch_targets)
     return segment
 
 
-def mismatch_summary_line(seed: int, phases: dict, tension: dict) -> str:
+def mismatch_summary_line(seed: int, phases: dict, tension: dict, targets: int) -> str:
     """The demo's summary line of the mismatched robot: each phase's primary and final miss, side by side."""
     def one(name, phase):
-        rounds = phase["primary_miss_per_trial_deg"]
+        last_round = phase["primary_miss_per_trial_deg"][-targets:]
         return (f"{name} primary {phase['primary_miss_deg']['median']:.2f}"
-                + (f" (last 4 trials {np.median(rounds[-4:]):.2f})" if name == "adaptation" else "")
+                + (f" (last round {np.median(last_round):.2f})" if name == "adaptation" else "")
                 + f", final {phase['final_miss_deg']['median']:.2f} / max {phase['final_miss_deg']['max']:.2f}")
     slack = (f"{tension['slack_samples']} slack samples" if tension.get("status") == "ok" else "slack absent")
     return (f"mismatched robot (eye-sim perturb --seed {seed}), miss median deg: "
@@ -781,6 +783,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="horizontal eccentricity of the mismatched run's targets, deg (vertical: 2/3 of it)")
     parser.add_argument("--mismatch-rounds", type=int, default=defaults.mismatch_rounds,
                         help="rounds of the four targets with correction and adaptation on (0: no mismatched run)")
+    parser.add_argument("--mismatch-targets", type=int, default=defaults.mismatch_targets, choices=range(1, 5),
+                        metavar="N", help="how many of the four corners each round visits (default 4)")
     parser.add_argument("--mismatch-calibration", type=Path, default=None, metavar="YAML",
                         help="a calibration of the mismatched robot: run its round once more with the planner "
                              "planning with it (after calibration)")
@@ -793,6 +797,7 @@ def main(argv: list[str] | None = None) -> int:
                           cycles=args.cycles, inverse_cycles=args.inverse_cycles, amplitude_deg=args.amplitude_deg,
                           real_time=args.real_time, mismatch_seed=args.mismatch_seed,
                           mismatch_gaze_deg=args.mismatch_gaze_deg, mismatch_rounds=args.mismatch_rounds,
+                          mismatch_targets=args.mismatch_targets,
                           mismatch_calibration=args.mismatch_calibration.resolve() if args.mismatch_calibration
                           else None)
     options.out.mkdir(parents=True, exist_ok=True)
