@@ -30,6 +30,7 @@ def demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
     run = subprocess.run([str(Path(sys.executable).parent / "eye-demo"), "--out", str(out), "--saccades", "6",
                           "--cycles", "2", "--inverse-cycles", "2", "--loop-cycles", "2",
+                          "--mismatch-rounds", "0",   # the mismatched robot's graph: eye-demo's own (issue 11)
                           "--head-nice", "0"],   # its graphs are shorter than the moving-head segment
                          capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stdout + run.stderr

@@ -65,6 +65,11 @@ def test_two_lockstep_runs_record_the_same_messages(tmp_path):
     differing = {topic: (len(first[topic]), len(second[topic])) for topic in first if first[topic] != second[topic]}
     assert not differing, f"topics whose messages differ between the runs (counts): {differing}"
     report = analyze(runs[0]["bag"])
+    # The planner took each saccade's landing on the plant's stamps, in both runs alike (issue 11).
+    loop = report.sections["closed_loop"]
+    assert loop["status"] == "ok" and loop["trials"] == 3          # two saccades, the return to primary
+    assert all(row["primary_decision"] == "within_threshold" and row["primary_miss_deg"] < 0.3
+               for row in loop["items"])
     assert report.sections["timing"]["mode"] == "lockstep"
     assert not any(report.sections["timing"]["lockstep_violations"].values())
 
