@@ -28,9 +28,9 @@ from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
 from eye_controller.blas import limit_to_one_thread
-from eye_controller.closed_loop import (CORRECTION_THRESHOLD_RAD, AimAdaptation, corrected_aim, miss_rad,
-                                       needs_correction, plausible)
-from eye_controller.execution import SETTLE_S, ExecutedRun, NonlinearPlant, PlantBatch
+from eye_controller.closed_loop import (CORRECTION_THRESHOLD_RAD, AimAdaptation, LandingSensitivity,
+                                       aim_and_landing_steps, corrected_aim, miss_rad, needs_correction, plausible)
+from eye_controller.execution import SETTLE_S, ExecutedRun, NonlinearPlant, PlantBatch, split_runs
 from eye_controller.oculometrics import fit_duration, fit_peak_velocity, profile_shape
 from eye_controller.optimal_control import CostWeights
 from eye_controller.planner import PlannerConfig, SaccadePlan, SaccadePlanner
@@ -240,17 +240,21 @@ ACCEPTANCE_ERROR_DEG = 0.3
 def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pairs) -> dict:
     """The batch with corrective saccades (``--correct``) and adaptation (``--adapt``), :mod:`.closed_loop`.
 
-    Each trial: the primary saccade to the target's aim, run until settled; if the plant's orientation
-    misses by more than the threshold, one corrective saccade from the aim to the corrected aim, run
-    from where the primary left the eye and the motors; then the adaptation learns from the last
-    landing. Adaptation needs the trials one after another (one eye); corrections alone run every
-    trial's primary, then every trial's corrective, side by side.
+    Each trial: the primary saccade to the target's aim, run until the eye is at rest
+    (:meth:`PlantBatch.settle`); if the plant's orientation misses by more than the threshold, one
+    corrective saccade from the aim to the corrected aim, run from where the primary left the eye and
+    the motors, again until at rest; then the adaptation learns from the last landing. Adaptation
+    needs the trials one after another (one eye); corrections alone run every trial's primary, then
+    every trial's corrective, side by side. The main-sequence statistics are the primary saccades',
+    each cut to its plan and ``SETTLE_S``, as in the open-loop batch.
     """
     threshold = np.deg2rad(args.correction_threshold_deg)
     adaptation = AimAdaptation() if args.adapt else None
+    sensitivity = LandingSensitivity()
     block = 1 if adaptation is not None else len(pairs)
     runs, trials, refusals = [], [], {}
-    slack, corrective_refusals, faults = 0, 0, 0
+    slack = {"in_flight": 0, "at_rest": 0, "cables": set()}
+    corrective_refusals, faults = 0, 0
     minimum = float(np.min(planner.limits.tension_min_n))
     feasible = lambda aim: planner.plant.equilibrium(aim).feasible
     for first in _progress(range(0, len(pairs), block), (len(pairs) + block - 1) // block, "trials"):
@@ -267,13 +271,15 @@ def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pair
             continue
         primary_plans = [plan for _, _, plan, _ in prepared]
         batch = PlantBatch(plant, [plan.start for plan in primary_plans], [command for *_, command in prepared])
-        primary = _run_plans(batch, plant, primary_plans)
+        primary = batch.settle(_run_plans(batch, plant, primary_plans))
         landed = [Rotation.from_matrix(samples[-1]) for samples in primary["rotations"]]
         correctives = []
         for (target, aim, plan, _), first_landing in zip(prepared, landed):
             corrective = None
-            if needs_correction(target, first_landing, threshold):
-                second_aim = corrected_aim(target, aim, first_landing)
+            if args.correct and needs_correction(target, first_landing, threshold):
+                second_aim = corrected_aim(target, aim, first_landing, sensitivity.jacobian(target))
+                if not feasible(second_aim):
+                    second_aim = corrected_aim(target, aim, first_landing)
                 if feasible(second_aim):
                     corrective = planner.plan(second_aim, aim, planner.plant.equilibrium(aim))
                 if corrective is None or not corrective.accepted:
@@ -281,48 +287,69 @@ def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pair
                     corrective = None
             correctives.append(corrective)
         final, last_aims = list(landed), [aim for _, aim, _, _ in prepared]
-        segments = [primary]
+        segments = [(primary, primary_plans, [False] * len(prepared))]
         if any(c is not None for c in correctives):
-            held = [c if c is not None else plan for c, (_, _, plan, _) in zip(correctives, prepared)]
-            second = _run_plans(batch, plant, held, hold_only=[c is None for c in correctives])
-            segments.append(second)
+            held = [c if c is not None else plan for c, plan in zip(correctives, primary_plans)]
+            hold_only = [c is None for c in correctives]
+            second = batch.settle(_run_plans(batch, plant, held, hold_only=hold_only))
+            segments.append((second, held, hold_only))
             for index, corrective in enumerate(correctives):
                 if corrective is not None:
                     final[index] = Rotation.from_matrix(second["rotations"][index, -1])
                     last_aims[index] = corrective.target
+        counts = [int(round((plan.duration_s + SETTLE_S) / plant.dt_s)) + 1 for plan in primary_plans]
+        cut = split_runs(primary, np.arange(max(counts)) * plant.dt_s, counts)
         for index, ((target, aim, plan, _), corrective) in enumerate(zip(prepared, correctives)):
-            tensions = np.concatenate([segment["tensions"][index] for segment in segments])
-            slack += int(np.count_nonzero(np.any(tensions < minimum, axis=1)))
-            runs.append(saccade_run(planner, replace(plan, target=target), _executed(primary, index, plant.dt_s)))
+            for samples, plans, hold_only in segments:
+                _count_slack(slack, samples["tensions"][index] < minimum,
+                             0.0 if hold_only[index] else plans[index].duration_s, plant.dt_s)
+            runs.append(saccade_run(planner, replace(plan, target=target), cut[index]))
+            if corrective is not None and plausible(target, final[index]):
+                sensitivity.update(target, *aim_and_landing_steps(aim, landed[index], corrective.target, final[index]))
             if adaptation is not None and plausible(target, final[index]):
-                adaptation.update(target, corrected_aim(target, last_aims[index], final[index]))
+                adaptation.update(target, corrected_aim(target, last_aims[index], final[index],
+                                                        sensitivity.jacobian(target)))
             faults += not plausible(target, landed[index])
             trials.append({"primary_error_rad": miss_rad(target, landed[index]),
                            "final_error_rad": miss_rad(target, final[index]), "corrected": corrective is not None})
-    stats = batch_statistics(runs)
+    stats = batch_statistics(runs) if len(runs) >= 3 else {}
     primary_errors = np.rad2deg([t["primary_error_rad"] for t in trials])
     final_errors = np.rad2deg([t["final_error_rad"] for t in trials])
+    spread = (lambda errors: {"median": float(np.median(errors)), "max": float(np.max(errors))} if len(errors) else None)
     stats.update({
-        "final_error_deg": {"median": float(np.median(final_errors)), "max": float(np.max(final_errors))},
-        "primary_final_error_deg": {"median": float(np.median(primary_errors)), "max": float(np.max(primary_errors))},
+        "final_error_deg": spread(final_errors),
+        "primary_final_error_deg": spread(primary_errors),
         "corrective_saccades": int(sum(t["corrected"] for t in trials)),
         "corrective_refusals": corrective_refusals,
         "faults": faults,
-        "within_threshold_fraction": float(np.mean(final_errors <= args.correction_threshold_deg)),
-        "within_acceptance_fraction": float(np.mean(final_errors <= ACCEPTANCE_ERROR_DEG)),
+        "within_threshold_fraction": float(np.mean(final_errors <= args.correction_threshold_deg)) if len(trials) else None,
+        "within_acceptance_fraction": float(np.mean(final_errors <= ACCEPTANCE_ERROR_DEG)) if len(trials) else None,
         "final_error_per_trial_deg": final_errors.tolist(),
         "correction_threshold_deg": args.correction_threshold_deg,
-        "slack_events": slack,
+        "slack_events": slack["in_flight"] + slack["at_rest"],
+        "slack_samples": {"in_flight": slack["in_flight"], "at_rest": slack["at_rest"],
+                          "cables": [muscle for muscle in MUSCLES if muscle in slack["cables"]]},
         "n": args.n, "executed": len(runs), "refusals": refusals, "seed": args.seed, "torsion": args.torsion,
         "min_amp_deg": args.min_amp, "max_amp_deg": args.max_amp, "solver": planner.config.solver,
-        "pulleys": args.pulleys, "robot": args.robot, "model": args.model, "margin_n": args.margin_n, "uncertainty_z": args.uncertainty_z,
-        "correct": bool(args.correct), "adapt": bool(args.adapt)})
+        "pulleys": args.pulleys, "robot": args.robot, "model": args.model, "margin_n": args.margin_n,
+        "uncertainty_z": args.uncertainty_z, "correct": bool(args.correct), "adapt": bool(args.adapt)})
+    stats["sensitivity"] = sensitivity.summary()
     if adaptation is not None:
         windows = [primary_errors[k:k + ADAPTATION_WINDOW] for k in range(0, len(primary_errors), ADAPTATION_WINDOW)]
         stats["adaptation"] = primary_errors.tolist()
         stats["adaptation_summary"] = {**adaptation.summary(), "window_trials": ADAPTATION_WINDOW,
                                        "window_median_primary_error_deg": [float(np.median(w)) for w in windows]}
     return stats
+
+
+def _count_slack(slack: dict, low: np.ndarray, flight_s: float, dt_s: float) -> None:
+    """Add one eye's samples with a cable below the minimum (``low`` (K, 6)) to ``slack``: in flight up to the
+    plan's last command at ``flight_s``, at rest after it; and the cables that went slack."""
+    flight = int(round(flight_s / dt_s)) + 1
+    any_low = np.any(low, axis=1)
+    slack["in_flight"] += int(np.count_nonzero(any_low[:flight]))
+    slack["at_rest"] += int(np.count_nonzero(any_low[flight:]))
+    slack["cables"].update(MUSCLES[cable] for cable in np.flatnonzero(np.any(low, axis=0)))
 
 
 def _run_plans(batch: PlantBatch, plant: NonlinearPlant, plans: list[SaccadePlan], hold_only=None) -> dict:
@@ -334,13 +361,6 @@ def _run_plans(batch: PlantBatch, plant: NonlinearPlant, plans: list[SaccadePlan
     goals = np.stack([np.broadcast_to(plan.knot_commands_rad[-1], (len(times), plan.knot_commands_rad.shape[1]))
                       if hold else plan.command_at(times) for plan, hold in zip(plans, hold_only)])
     return batch.run(goals)
-
-
-def _executed(samples: dict, index: int, dt_s: float) -> ExecutedRun:
-    rotations = samples["rotations"][index]
-    return ExecutedRun(np.arange(len(rotations)) * dt_s, Rotation.from_matrix(rotations), samples["omegas"][index],
-                       samples["tensions"][index], samples["commands"][index], samples["reached"][index],
-                       samples["currents"][index])
 
 
 def add_closed_loop_arguments(parser: argparse.ArgumentParser) -> None:

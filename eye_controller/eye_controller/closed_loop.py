@@ -52,9 +52,24 @@ CORRECTION_THRESHOLD_RAD = math.radians(0.3)
 PLAUSIBLE_MISS_RAD = math.radians(8.0)
 
 
-def corrected_aim(target: Rotation, aim: Rotation, landed: Rotation) -> Rotation:
-    """The aim that lands on ``target`` if aiming at ``aim`` landed at ``landed``: ``T L⁻¹ A`` (module doc)."""
-    return target * landed.inv() * aim
+def corrected_aim(target: Rotation, aim: Rotation, landed: Rotation, jacobian: np.ndarray | None = None) -> Rotation:
+    """The aim that lands on ``target`` if aiming at ``aim`` landed at ``landed`` (module doc).
+
+    Without ``jacobian`` the miss is taken as constant near the aim: ``T L⁻¹ A``. With the robot's
+    sensitivity ``jacobian`` (3, 3) of the landing step to the aim step (:func:`aim_and_landing_steps`),
+    the aim step is ``J⁻¹ m`` with ``m = log(A⁻¹ T L⁻¹ A)`` the landing step wanted, so ``J = I`` is ``T L⁻¹ A``.
+    """
+    if jacobian is None:
+        return target * landed.inv() * aim
+    wanted = (aim.inv() * target * landed.inv() * aim).as_rotvec()
+    return aim * Rotation.from_rotvec(np.linalg.solve(jacobian, wanted))
+
+
+def aim_and_landing_steps(aim: Rotation, landed: Rotation, next_aim: Rotation, next_landed: Rotation):
+    """The secant of the robot's landing map between two aims, rad (3,) each, in the first aim's body frame:
+    the aim step ``log(A₁⁻¹ A₂)`` and the landing step ``log(A₁⁻¹ L₂ L₁⁻¹ A₁)``, equal where the miss is constant."""
+    return ((aim.inv() * next_aim).as_rotvec(),
+            (aim.inv() * next_landed * landed.inv() * aim).as_rotvec())
 
 
 def miss_rad(target: Rotation, landed: Rotation) -> float:
@@ -89,23 +104,32 @@ class AdaptationConfig:
             raise ValueError(f"adaptation settings out of range: {self}")
 
 
+def gaze_centres_rad(config: AdaptationConfig) -> np.ndarray:
+    """The network's centres (K, 2): Fick gaze angles (horizontal, vertical) every ``spacing_deg``, rad."""
+    h = np.arange(config.horizontal_deg[0], config.horizontal_deg[1] + 1e-9, config.spacing_deg)
+    v = np.arange(config.vertical_deg[0], config.vertical_deg[1] + 1e-9, config.spacing_deg)
+    return np.radians(np.array([(a, b) for a in h for b in v]))
+
+
+def gaze_activation(centres_rad: np.ndarray, width_deg: float, target: Rotation) -> np.ndarray:
+    """Normalised Gaussian activations (K,) of the target's gaze direction."""
+    gaze = np.asarray(as_gaze_angles(target))[:2]
+    distance2 = np.sum((centres_rad - gaze) ** 2, axis=1)
+    activation = np.exp(-0.5 * distance2 / math.radians(width_deg) ** 2)
+    return activation / activation.sum()
+
+
 class AimAdaptation:
     """A bounded, smooth aim correction over gaze direction, updated after each trial (module doc)."""
 
     def __init__(self, config: AdaptationConfig = AdaptationConfig()):
         self.config = config
-        h = np.arange(config.horizontal_deg[0], config.horizontal_deg[1] + 1e-9, config.spacing_deg)
-        v = np.arange(config.vertical_deg[0], config.vertical_deg[1] + 1e-9, config.spacing_deg)
-        self.centres_rad = np.radians(np.array([(a, b) for a in h for b in v]))
+        self.centres_rad = gaze_centres_rad(config)
         self.weights = np.zeros((len(self.centres_rad), 3))
         self.updates = 0
 
     def _activation(self, target: Rotation) -> np.ndarray:
-        """Normalised Gaussian activations (K,) of the target's gaze direction."""
-        gaze = np.asarray(as_gaze_angles(target))[:2]
-        distance2 = np.sum((self.centres_rad - gaze) ** 2, axis=1)
-        activation = np.exp(-0.5 * distance2 / math.radians(self.config.width_deg) ** 2)
-        return activation / activation.sum()
+        return gaze_activation(self.centres_rad, self.config.width_deg, target)
 
     def correction(self, target: Rotation) -> np.ndarray:
         """The aim's rotation vector ``c`` (rad, body frame) for ``target``."""
@@ -141,3 +165,52 @@ class AimAdaptation:
                 "updates": self.updates, "centres": len(self.centres_rad),
                 "max_correction_deg": float(np.degrees(norms.max())) if len(norms) else 0.0,
                 "bound_deg": math.degrees(self.config.max_correction_rad)}
+
+
+#: The sensitivity's basis: coarser and wider than the aim correction's, since a secant comes only from a
+#: corrective saccade of at least ``min_step_rad``. Tuned value: chosen (with ``min_step_rad``) over widths
+#: 12°–global and minimum steps 0.25–0.5° on the secants of robot ``eye-sim perturb --seed 11``, not on the
+#: robots the README reports.
+SENSITIVITY_BASIS = AdaptationConfig(spacing_deg=20.0, width_deg=25.0)
+
+
+class LandingSensitivity:
+    """The robot's sensitivity of the landing to the aim, learnt from secants over the workspace (module doc).
+
+    ``J(T) = Σ φₖ(T) Jₖ`` over the adaptation's gaze basis, each ``Jₖ`` starting at the model's ``I``. Each
+    secant ``(δ, ε)`` (:func:`aim_and_landing_steps`, a primary landing and its corrective's) moves the nearby
+    ``Jₖ`` by Broyden's rank-one update ``(ε − J δ) δᵀ / δᵀδ``, spread over the centres by the normalised
+    least-mean-squares rule as the aim correction is; steps below ``min_step_rad`` (within the spindles'
+    friction and the Goal Position register's resolution) are not learnt from, and the singular values of
+    each ``Jₖ`` stay within ``bounds``.
+    """
+
+    def __init__(self, config: AdaptationConfig = SENSITIVITY_BASIS, bounds: tuple[float, float] = (0.5, 2.0),
+                 min_step_rad: float = math.radians(0.5)):
+        self.config, self.bounds, self.min_step_rad = config, bounds, min_step_rad
+        self.centres_rad = gaze_centres_rad(config)
+        self.jacobians = np.broadcast_to(np.eye(3), (len(self.centres_rad), 3, 3)).copy()
+        self.updates = 0
+
+    def jacobian(self, target: Rotation) -> np.ndarray:
+        """``J(T)`` (3, 3)."""
+        return np.einsum("k,kij->ij", gaze_activation(self.centres_rad, self.config.width_deg, target), self.jacobians)
+
+    def update(self, target: Rotation, aim_step: np.ndarray, landing_step: np.ndarray) -> None:
+        aim_step, landing_step = np.asarray(aim_step, dtype=float), np.asarray(landing_step, dtype=float)
+        size2 = float(aim_step @ aim_step)
+        if size2 < self.min_step_rad ** 2:
+            return
+        activation = gaze_activation(self.centres_rad, self.config.width_deg, target)
+        residual = landing_step - self.jacobian(target) @ aim_step
+        gain = self.config.rate * activation / float(activation @ activation)
+        self.jacobians += gain[:, None, None] * np.outer(residual, aim_step)[None] / size2
+        u, singular, vt = np.linalg.svd(self.jacobians)
+        self.jacobians = u @ (np.clip(singular, *self.bounds)[..., None] * vt)
+        self.updates += 1
+
+    def summary(self) -> dict:
+        singular = np.linalg.svd(self.jacobians, compute_uv=False)
+        return {"method": "Broyden secant updates of the landing Jacobian over the gaze basis",
+                "updates": self.updates, "singular_value_range": [float(singular.min()), float(singular.max())],
+                "bounds": list(self.bounds)}

@@ -39,6 +39,13 @@ from eye_plant_sim.motor import MotorBank, OperatingMode
 #: Time the plant runs after a plan's last command before the final orientation is read (``eye-plan
 #: batch``, and the rest ``eye-demo`` gives each saccade before the next target), s.
 SETTLE_S = 0.3
+#: The eye is at rest when its angular speed is below this, rad/s (:meth:`PlantBatch.settle`). On a robot
+#: that is not the model, the plan leaves the eye off its rest and a slow mode of the eye on its cables
+#: (time constant up to about 0.25 s at the workspace's edges) still moves it after ``SETTLE_S``; at
+#: 0.1 °/s an exponential decay of that time constant has at most 0.025° left to go.
+SETTLED_SPEED_RAD_S = np.radians(0.1)
+#: The longest :meth:`PlantBatch.settle` holds past ``SETTLE_S`` waiting for rest, s.
+SETTLE_MAX_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -113,6 +120,21 @@ class PlantBatch:
             out["currents"][:, index] = self.motors.current_a.reshape(self.size, self.n_motors)
             self._advance(goals[:, index])
         return out
+
+    def settle(self, samples: dict[str, np.ndarray], speed_rad_s: float = SETTLED_SPEED_RAD_S,
+               max_s: float = SETTLE_MAX_S, chunk_s: float = 0.05) -> dict[str, np.ndarray]:
+        """Hold the last goals of ``samples`` (from :meth:`run`) until every eye is at rest.
+
+        At rest: the angular speed below ``speed_rad_s``; held in chunks of ``chunk_s``, at most
+        ``max_s``. Returns ``samples`` with the held samples appended.
+        """
+        held = samples["commands"][:, -1]
+        parts, waited = [samples], 0.0
+        while waited < max_s - 1e-9 and np.max(np.linalg.norm(self.omega, axis=1)) >= speed_rad_s:
+            count = int(round(min(chunk_s, max_s - waited) / self.plant.dt_s))
+            parts.append(self.run(np.broadcast_to(held[:, None], (self.size, count, held.shape[1]))))
+            waited += count * self.plant.dt_s
+        return {key: np.concatenate([part[key] for part in parts], axis=1) for key in samples}
 
 
 class NonlinearPlant:

@@ -138,3 +138,14 @@ def test_vor_refuses_a_frequency_out_of_range(capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(["vor", "--freq", "0", "--json"])
     assert exit_info.value.code == 2 and "vor needs --freq" in capsys.readouterr().err
+
+
+def test_a_closed_loop_batch_with_no_trial_executed_reports_instead_of_crashing():
+    """Every target refused (here: none drawn) leaves nothing to run: the keys say so, with no statistics."""
+    from eye_controller.cli import _parser, _planner, closed_loop_batch, robot_plant
+
+    args = _parser().parse_args(["batch", "--n", "3", "--correct", "--adapt"])
+    planner = _planner(args)
+    result = closed_loop_batch(args, planner, robot_plant(args, planner), [])
+    assert result["executed"] == 0 and result["final_error_deg"] is None and result["adaptation"] == []
+    assert result["slack_events"] == 0 and "main_sequence" not in result

@@ -115,3 +115,46 @@ def test_a_calibrated_model_without_uncertainty_has_no_spread_and_an_uncertain_o
     edge = cautious.equilibrium(orientation_from_angles(np.radians(20.0), np.radians(-20.0)))
     assert not edge.feasible and edge.reason.startswith("uncertain")
     assert PlantModels(description).equilibrium(orientation_from_angles(np.radians(20.0), np.radians(-20.0))).feasible
+
+
+def test_with_the_robots_sensitivity_the_corrected_aim_lands_where_the_constant_miss_model_does_not():
+    """A robot whose landing moves by S times the aim step (S ≠ I, as a stiffer or softer robot's does)."""
+    from eye_controller.closed_loop import aim_and_landing_steps
+
+    rng = np.random.default_rng(2)
+    sensitivity = np.array([[1.0, 0.0, 0.1], [0.0, 1.1, 0.0], [0.0, 0.05, 1.4]])
+    for target in _random_targets(rng, 5):
+        aim = target * Rotation.from_rotvec(rng.normal(0.0, 0.005, 3))
+        landed = aim * Rotation.from_rotvec(np.radians([0.3, -1.0, 1.5]))
+
+        def robot(new_aim):                                   # linear in the aim step, in the aim's body frame
+            step = sensitivity @ (aim.inv() * new_aim).as_rotvec()
+            return aim * Rotation.from_rotvec(step) * aim.inv() * landed
+
+        assert corrected_aim(target, aim, landed, np.eye(3)).approx_equal(corrected_aim(target, aim, landed), 1e-12)
+        plain = miss_rad(target, robot(corrected_aim(target, aim, landed)))
+        exact = miss_rad(target, robot(corrected_aim(target, aim, landed, sensitivity)))
+        assert math.degrees(plain) > 0.2 and math.degrees(exact) < 0.02
+        step, landing_step = aim_and_landing_steps(aim, landed, corrected_aim(target, aim, landed),
+                                                   robot(corrected_aim(target, aim, landed)))
+        np.testing.assert_allclose(landing_step, sensitivity @ step, atol=1e-4)
+
+
+def test_the_landing_sensitivity_learns_a_robots_jacobian_from_secants_and_stays_bounded():
+    from eye_controller.closed_loop import LandingSensitivity
+
+    rng = np.random.default_rng(3)
+    truth = np.array([[1.0, 0.0, 0.1], [0.0, 1.1, 0.0], [0.0, 0.05, 1.4]])
+    learnt = LandingSensitivity()
+    target = orientation_from_angles(*np.radians([5.0, -10.0, 0.0]))
+    np.testing.assert_array_equal(learnt.jacobian(target), np.eye(3))     # the model's: a constant miss
+    for _ in range(30):
+        step = rng.normal(0.0, math.radians(1.0), 3)
+        learnt.update(target, step, truth @ step)
+    np.testing.assert_allclose(learnt.jacobian(target), truth, atol=0.02)
+    learnt.update(target, np.full(3, 1e-4), np.full(3, 1.0))                # below the smallest step: ignored
+    assert learnt.updates == 30
+    for _ in range(10):                                                     # an absurd secant: bounded
+        learnt.update(target, np.radians([1.0, 0.0, 0.0]), np.radians([40.0, 0.0, 0.0]))
+    singular = np.linalg.svd(learnt.jacobians, compute_uv=False)
+    assert singular.max() <= learnt.bounds[1] + 1e-9 and singular.min() >= learnt.bounds[0] - 1e-9

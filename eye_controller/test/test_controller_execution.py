@@ -67,3 +67,23 @@ def test_a_batch_continues_from_where_its_last_segment_left_the_eye(plant):
     moved = Rotation.from_matrix(whole["rotations"][0, -1]) * Rotation.from_matrix(whole["rotations"][0, 0]).inv()
     assert np.degrees(moved.magnitude()) > 5.0
     assert np.all(whole["currents"][0, -1] > 0.0)
+
+
+def test_settle_holds_the_last_goals_until_the_eye_is_at_rest(plant):
+    """A step of the goals: after the 0.15 s run the eye still moves; settle holds until it is below the rest speed."""
+    from eye_controller.execution import SETTLED_SPEED_RAD_S
+
+    simulator = NonlinearPlant(plant.description)
+    start, start_eq = _equilibrium(plant, 0, 0)
+    target, target_eq = _equilibrium(plant, 6, 0)
+    batch = PlantBatch(simulator, [start], [start_eq.command], presettle_s=0.05)
+    samples = batch.run(np.broadcast_to(target_eq.command, (1, 150, 6)))
+    assert np.linalg.norm(batch.omega[0]) > SETTLED_SPEED_RAD_S
+    settled = batch.settle(samples, max_s=1.0)
+    assert settled["rotations"].shape[1] > 150 and np.all(settled["commands"][0, 150:] == samples["commands"][0, -1])
+    np.testing.assert_array_equal(settled["rotations"][:, :150], samples["rotations"])
+    assert np.linalg.norm(batch.omega[0]) < SETTLED_SPEED_RAD_S
+    # At rest the eye holds the target: the model's own equilibrium, to the Goal Position register's resolution.
+    assert np.degrees((target.inv() * Rotation.from_matrix(settled["rotations"][0, -1])).magnitude()) < 0.05
+    again = batch.settle(settled)                                   # already at rest: nothing is added
+    assert again["rotations"].shape == settled["rotations"].shape
