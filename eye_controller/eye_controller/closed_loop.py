@@ -13,6 +13,13 @@ in the body frame. Aimed at ``A`` and landed at ``L``, ``E = A⁻¹ L``, and the
 ``T`` is ``T E⁻¹ = T L⁻¹ A`` (:func:`corrected_aim`): the aim is moved past the target by the miss,
 as a corrective saccade moves the eye. For ``A = T`` that is the naive correction ``T L⁻¹ T``.
 
+**The robot's sensitivity** (:class:`LandingSensitivity`). The miss is not constant: where the robot is
+softer or stiffer than the model, its landing moves by ``J δ`` when the aim moves by ``δ`` (body frame),
+with ``J ≠ I`` (measured on perturbed robots: up to 1.45 along one axis for corrective steps of 1–2°). A
+corrective saccade is a secant of that map (:func:`aim_and_landing_steps`); Broyden's rank-one updates of
+``J`` over a coarse gaze basis learn it, and the corrected aim becomes ``A exp(J⁻¹ m)`` with ``m`` the
+landing step wanted (:func:`corrected_aim`; ``J = I`` is ``T L⁻¹ A``).
+
 **Corrective saccades** (:func:`needs_correction`). After a saccade settles, if the measured
 orientation is more than ``threshold_rad`` (default 0.3°) from the target (and less than
 :data:`PLAUSIBLE_MISS_RAD`: a larger miss is a fault, not the model's error), one corrective saccade
