@@ -254,7 +254,7 @@ def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pair
     block = 1 if adaptation is not None else len(pairs)
     runs, trials, refusals = [], [], {}
     slack = {"in_flight": 0, "at_rest": 0, "cables": set()}
-    corrective_refusals, faults = 0, 0
+    corrective_refusals, faults = {}, 0
     minimum = float(np.min(planner.limits.tension_min_n))
     feasible = lambda aim: planner.plant.equilibrium(aim).feasible
     for first in _progress(range(0, len(pairs), block), (len(pairs) + block - 1) // block, "trials"):
@@ -282,8 +282,9 @@ def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pair
                     second_aim = corrected_aim(target, aim, first_landing)
                 if feasible(second_aim):
                     corrective = planner.plan(second_aim, aim, planner.plant.equilibrium(aim))
+                reason = "aim_outside_workspace" if corrective is None else corrective.reason
                 if corrective is None or not corrective.accepted:
-                    corrective_refusals += 1
+                    corrective_refusals[reason] = corrective_refusals.get(reason, 0) + 1
                     corrective = None
             correctives.append(corrective)
         final, last_aims = list(landed), [aim for _, aim, _, _ in prepared]
@@ -320,7 +321,8 @@ def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pair
         "final_error_deg": spread(final_errors),
         "primary_final_error_deg": spread(primary_errors),
         "corrective_saccades": int(sum(t["corrected"] for t in trials)),
-        "corrective_refusals": corrective_refusals,
+        "corrective_refusals": sum(corrective_refusals.values()),
+        "corrective_refusal_reasons": corrective_refusals,
         "faults": faults,
         "within_threshold_fraction": float(np.mean(final_errors <= args.correction_threshold_deg)) if len(trials) else None,
         "within_acceptance_fraction": float(np.mean(final_errors <= ACCEPTANCE_ERROR_DEG)) if len(trials) else None,
