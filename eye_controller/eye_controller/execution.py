@@ -41,8 +41,8 @@ from eye_plant_sim.motor import MotorBank, OperatingMode
 SETTLE_S = 0.3
 #: The eye is at rest when its angular speed is below this, rad/s (:meth:`PlantBatch.settle`). On a robot
 #: that is not the model, the plan leaves the eye off its rest and a slow mode of the eye on its cables
-#: (time constant up to about 0.25 s at the workspace's edges) still moves it after ``SETTLE_S``; at
-#: 0.1 °/s an exponential decay of that time constant has at most 0.025° left to go.
+#: (time constants of 0.1–0.2 s) still moves it after ``SETTLE_S``; at
+#: 0.1 °/s an exponential decay of such a time constant has at most 0.02° left to go.
 SETTLED_SPEED_RAD_S = np.radians(0.1)
 #: The longest :meth:`PlantBatch.settle` holds past ``SETTLE_S`` waiting for rest, s.
 SETTLE_MAX_S = 2.0
