@@ -253,7 +253,7 @@ def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pair
     sensitivity = LandingSensitivity()
     block = 1 if adaptation is not None else len(pairs)
     runs, trials, refusals = [], [], {}
-    slack = {"in_flight": 0, "at_rest": 0, "cables": set()}
+    slack = {"in_flight": 0, "after_plan": 0, "cables": set()}
     corrective_refusals, faults = {}, 0
     minimum = float(np.min(planner.limits.tension_min_n))
     feasible = lambda aim: planner.plant.equilibrium(aim).feasible
@@ -328,8 +328,8 @@ def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pair
         "within_acceptance_fraction": float(np.mean(final_errors <= ACCEPTANCE_ERROR_DEG)) if len(trials) else None,
         "final_error_per_trial_deg": final_errors.tolist(),
         "correction_threshold_deg": args.correction_threshold_deg,
-        "slack_events": slack["in_flight"] + slack["at_rest"],
-        "slack_samples": {"in_flight": slack["in_flight"], "at_rest": slack["at_rest"],
+        "slack_events": slack["in_flight"] + slack["after_plan"],
+        "slack_samples": {"in_flight": slack["in_flight"], "after_plan": slack["after_plan"],
                           "cables": [muscle for muscle in MUSCLES if muscle in slack["cables"]]},
         "n": args.n, "executed": len(runs), "refusals": refusals, "seed": args.seed, "torsion": args.torsion,
         "min_amp_deg": args.min_amp, "max_amp_deg": args.max_amp, "solver": planner.config.solver,
@@ -346,11 +346,11 @@ def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pair
 
 def _count_slack(slack: dict, low: np.ndarray, flight_s: float, dt_s: float) -> None:
     """Add one eye's samples with a cable below the minimum (``low`` (K, 6)) to ``slack``: in flight up to the
-    plan's last command at ``flight_s``, at rest after it; and the cables that went slack."""
+    plan's last command at ``flight_s``, and after it (settling and held); and the cables that went slack."""
     flight = int(round(flight_s / dt_s)) + 1
     any_low = np.any(low, axis=1)
     slack["in_flight"] += int(np.count_nonzero(any_low[:flight]))
-    slack["at_rest"] += int(np.count_nonzero(any_low[flight:]))
+    slack["after_plan"] += int(np.count_nonzero(any_low[flight:]))
     slack["cables"].update(MUSCLES[cable] for cable in np.flatnonzero(np.any(low, axis=0)))
 
 
