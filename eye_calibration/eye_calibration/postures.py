@@ -30,6 +30,23 @@ than ``move_speed_rad_s`` (a fifth of the XM430's no-load speed); then the postu
 ``hold_s``, long enough to settle (the eye's slowest mode decays by e in 25 ms, the servos' in
 about 30 ms). :meth:`Schedule.goal_at` gives the goal positions at any time, and
 :attr:`Schedule.duration_s` is the robot's time for the whole calibration.
+
+**Approach.** A servo at rest holds its load with a dry friction anywhere in its band ``±τc``
+(:mod:`eye_plant_sim.motor`), which the present current cannot tell from tension; it sits at the
+band's limit against the last motion only if that motion was a real slide into the stop. A motor
+whose goal moved by less than the band (about ±0.9 pulse of position error for the XM430 at its
+default gains, :func:`approach_band_pulses`) does not move at all, and its friction stays wherever
+the earlier loads left it. So every move ends with every motor sliding into its goal from one
+known side: the ramp aims ``approach_pulses`` past the goal, on the side opposite to the hold's
+approach, and stays there ``approach_dwell_s`` (a servo following a ramp lags its goal by
+:attr:`~eye_controller.plant_models.PlantModels.servo_lag_s` times its speed, 18 pulses at
+``move_speed_rad_s``, and closes that lag with the same time constant: without the dwell it never
+passes the goal); then the goal returns at ``approach_speed_rad_s``. The motor slides the overshoot
+less twice the band, which the encoder must see (``approach_pulses`` in
+:class:`eye_calibration.recording.ExtractionConfig`): with a 4-pulse overshoot it slid 2.1 pulses
+and the approach found in the data was wrong for 58 % of the motors. The posture's first hold is
+approached by winding in (+, from below), its co-contracted twin by unwinding (−, from above),
+so the friction changes sign between the two holds of one posture (:mod:`eye_calibration.sensors`).
 """
 
 from __future__ import annotations
@@ -63,6 +80,9 @@ class PostureSetConfig:
     stiffness_factor: float = 2.0
     waypoint_deg: float = 4.0
     move_speed_rad_s: float = 1.2
+    approach_pulses: float = 6.0
+    approach_dwell_s: float = 0.1
+    approach_speed_rad_s: float = 0.1
     hold_s: float = 0.6
     first_hold_s: float = 1.0
 
@@ -127,6 +147,18 @@ def _safe_for_the_uncertainty(plant: PlantModels, rotations, spindles, tensions,
                     dtype=bool)
 
 
+def approach_band_pulses(plant: PlantModels) -> float:
+    """Half-width of the position error (encoder pulses) within which a loaded XM430 at rest does not move:
+    the Coulomb friction ``τc`` over the position loop's stiffness (position mode, module doc)."""
+    motor = plant.description.motor
+    return motor.coulomb_friction_n_m / plant.servo_gain_n_m_per_rad / motor.rad_per_pulse
+
+
+def approach_signs(postures: PostureSet) -> np.ndarray:
+    """Each hold's approach (P,): +1 (every motor winding in to it) for a first hold, −1 for a co-contracted twin."""
+    return np.where(postures.cocontracted, -1.0, 1.0)
+
+
 @dataclass(frozen=True)
 class Schedule:
     """Goal positions over time: ramps through waypoints, then holds (module doc).
@@ -152,8 +184,10 @@ class Schedule:
 
 
 def schedule(plant: PlantModels, postures: PostureSet, config: PostureSetConfig = PostureSetConfig()) -> Schedule:
-    """The serpentine visit of ``postures`` (module doc), starting by holding the first one."""
+    """The serpentine visit of ``postures`` (module doc), starting by holding the first one, every later hold
+    entered from its approach side (:func:`approach_signs`)."""
     commands = postures.commands
+    overshoot = config.approach_pulses * plant.description.motor.rad_per_pulse * approach_signs(postures)
     times, knots, holds = [0.0], [commands[0]], []
     t = config.first_hold_s
     times.append(t)
@@ -165,7 +199,7 @@ def schedule(plant: PlantModels, postures: PostureSet, config: PostureSetConfig 
         count = max(1, int(math.ceil(np.degrees(np.linalg.norm(step)) / config.waypoint_deg)))
         previous = knots[-1]
         for k in range(1, count + 1):
-            waypoint = commands[index] if k == count else None
+            waypoint = commands[index] - overshoot[index] if k == count else None
             if waypoint is None:
                 equilibrium = plant.equilibrium(start * Rotation.from_rotvec(step * k / count), check_stability=False)
                 waypoint = equilibrium.command if equilibrium.feasible else None
@@ -175,6 +209,12 @@ def schedule(plant: PlantModels, postures: PostureSet, config: PostureSetConfig 
             times.append(t)
             knots.append(waypoint)
             previous = waypoint
+        t += config.approach_dwell_s
+        times.append(t)
+        knots.append(previous)
+        t += abs(overshoot[index]) / config.approach_speed_rad_s
+        times.append(t)
+        knots.append(commands[index])
         holds.append((t, t + config.hold_s))
         t += config.hold_s
         times.append(t)

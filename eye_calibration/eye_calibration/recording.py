@@ -12,9 +12,13 @@
 works as well as one driven by the procedure):
 
 - a **settled posture** is a stretch in which no encoder moves by more than ``still_pulses`` for
-  at least ``settle_s + window_s``; its last ``window_s`` must hold at least ``min_frames`` vision
-  frames that agree within ``max_spread_rad``; positions, currents and the vision are averaged
-  over that window. Each spindle's **approach**, the sign of its last motion before it stopped
+  at least ``settle_s + window_s + end_trim_s``; its window is the ``window_s`` before the last
+  ``end_trim_s``, and must hold at least ``min_frames`` vision frames that agree within
+  ``max_spread_rad``; positions, currents and the vision are averaged over that window. The
+  stretch's end is left out because the next move has begun there: the current answers the goal
+  at once, while the encoder sees the spindle move only once the servo's lag (27 ms at full
+  speed) has built up ``still_pulses``. Without the trim, the last three samples of a 0.2 s
+  window read currents up to 5 N off, which biased the co-contracted holds' tensions by 0.1 N. Each spindle's **approach**, the sign of its last motion before it stopped
   (the last encoder sample at least ``approach_pulses`` away), says which way its dry friction
   holds the load (:mod:`eye_calibration.sensors`);
 - a **transient** is the motion from the end of one settled posture to ``transient_s`` into the
@@ -93,8 +97,9 @@ class ExtractionConfig:
     """Thresholds of :func:`extract` (s, encoder pulses, rad)."""
 
     still_pulses: float = 1.5
-    settle_s: float = 0.3
+    settle_s: float = 0.25
     window_s: float = 0.2
+    end_trim_s: float = 0.05
     min_frames: int = 3
     max_spread_rad: float = np.radians(0.05)
     transient_s: float = 0.35
@@ -129,9 +134,10 @@ def extract(recording: Recording, rad_per_pulse: float, config: ExtractionConfig
     postures: list[SettledPosture] = []
     stretch_starts: list[float] = []
     for a, b in _still_stretches(times, positions, config.still_pulses * rad_per_pulse):
-        if times[b] - times[a] < config.settle_s + config.window_s:
+        if times[b] - times[a] < config.settle_s + config.window_s + config.end_trim_s:
             continue
-        low, high = times[b] - config.window_s, times[b]
+        high = times[b] - config.end_trim_s
+        low = high - config.window_s
         frames = (recording.vision_times_s >= low) & (recording.vision_times_s <= high)
         if np.count_nonzero(frames) < config.min_frames:
             continue

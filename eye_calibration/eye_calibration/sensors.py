@@ -23,14 +23,19 @@
 - **Encoders**: Present Position in whole pulses (4096 a turn): a uniform error of ±½ pulse,
   ``σ = pulse/√12`` (0.025°), which the fit takes as exact (its effect is inside the vision's figures above).
 - **Currents**: Present Current in units of 2.69 mA, and between current and tension the motor
-  model's Coulomb friction (:mod:`eye_plant_sim.motor`). A servo at rest holds its load with the
-  friction torque it stopped with, and it stops with the friction at its limit against the
-  direction it last moved: ``t = c·i − s·τc/r_s``, with ``s`` the sign of the spindle's last
-  motion (+ winding in) and ``τc/r_s`` 1.3 N (0.02 N·m at the 15 mm spindle). Measured on a
-  perturbed robot's calibration run (52 postures): ``c·i − t`` was +1.31 N after winding in and
-  −1.18 to −1.32 N after unwinding, each with a standard deviation of 0.06–0.44 N; so
-  :func:`current_tension_sigma_n` is 0.3 N with the approach known and ``τc/r_s`` (every stop at
-  one end of the band or the other) when it is not.
+  model's Coulomb friction (:mod:`eye_plant_sim.motor`). A servo at rest holds its load with a
+  friction anywhere in its band ``±τc``; it sits at the band's limit against its last motion only
+  if that motion was a real slide into the stop. The schedule makes it one: every motor enters
+  every hold sliding from a known side (:mod:`eye_calibration.postures`, "Approach"). Then
+  ``t = c·i − s·τc/r_s``, with ``s`` the sign of the spindle's last motion (+ winding in) and
+  ``τc/r_s`` 1.3 N (0.02 N·m at the 15 mm spindle). Measured against the plant's tensions on a
+  perturbed robot's calibration run (123 postures, 738 readings): ``c·i − t − s·τc/r_s`` has a
+  standard deviation of 0.067 N and at most 0.16 N, the register's resolution (0.234 N a unit,
+  0.068 N RMS), so :data:`CURRENT_TENSION_SIGMA_N` is 0.07 N with the approach known and
+  ``τc/r_s`` when it is not. Without the approach (each posture reached by the ramp alone), the
+  motors whose goal moved less than the band did not move, their friction stayed where earlier
+  loads had left it, and the same comparison gave 0.57 N RMS with 5 % of readings 1.5–2.7 N off:
+  every stiffness came out 8–16 N/m low (eye_calibration/README.md).
 """
 
 from __future__ import annotations
@@ -48,7 +53,7 @@ VISION_POSITION_SIGMA_M = 0.16e-3
 
 
 #: Standard deviation of a tension read from Present Current at rest with the approach known, N (module doc).
-CURRENT_TENSION_SIGMA_N = 0.3
+CURRENT_TENSION_SIGMA_N = 0.07
 
 
 def friction_tension_n(description: EyeDescription) -> float:

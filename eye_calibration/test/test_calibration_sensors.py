@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from eye_calibration.postures import PostureSet, PostureSetConfig, approach_signs, believed_plant, schedule
 from eye_calibration.recording import ExtractionConfig, Recording, extract
 from eye_calibration.sensors import (CURRENT_TENSION_SIGMA_N, VISION_ROTATION_SIGMA_RAD, VisionModel, camera_in_panel,
                                      friction_tension_n, tension_from_current)
@@ -45,7 +46,7 @@ def test_vision_model_predicts_the_pipeline_on_a_robot_whose_camera_and_panel_ar
 
 @pytest.mark.parametrize("approach", [1.0, -1.0])
 def test_a_motor_at_rest_holds_its_load_with_the_friction_against_its_last_motion(description, approach):
-    """XM430 model (position mode): c·i − s·τc/r_s is the cable's tension within the stated 0.3 N."""
+    """XM430 model (position mode): c·i − s·τc/r_s is the cable's tension within the stated σ."""
     motor, r_s = description.motor, description.cables.spindle_radius_m
     tension = 3.0
     bank = MotorBank(motor, 1, initial_position_rad=-0.2 * approach)
@@ -76,15 +77,52 @@ def _recording(drift_second_hold: bool):
 
 def test_settled_postures_and_their_approach_are_found_in_the_data():
     pulse = 2 * math.pi / 4096
-    postures, transients = extract(_recording(False), pulse, ExtractionConfig())
+    config = ExtractionConfig()
+    postures, transients = extract(_recording(False), pulse, config)
     assert len(postures) == 3 and len(transients) == 2
     np.testing.assert_array_equal(postures[1].approach, np.ones(6))     # wound in to the second hold
     np.testing.assert_array_equal(postures[2].approach, -np.ones(6))    # unwound to the third
     np.testing.assert_array_equal(postures[0].approach, np.zeros(6))    # never moved: unknown
-    assert postures[1].frames >= 3 and postures[1].window_s[1] == pytest.approx(1.6, abs=0.01)
+    assert postures[1].frames >= 3 and postures[1].window_s[1] == pytest.approx(1.6 - config.end_trim_s, abs=0.01)
+    # The window ends before the next move begins (at 1.6 s), where the current already answers it.
 
 
 def test_a_posture_whose_eye_still_moves_is_not_taken_as_settled():
     pulse = 2 * math.pi / 4096
     postures, _ = extract(_recording(True), pulse, ExtractionConfig())
     assert len(postures) == 2
+
+
+def test_the_schedule_enters_every_hold_from_its_side_so_the_friction_and_the_encoder_agree(description):
+    """Three holds (a posture, its co-contracted twin, a posture one pulse away), six loaded XM430 models driven
+    by the schedule's goals in whole pulses: every motor slides into every hold from the side the schedule chose
+    (+ for a first hold, − for a twin), far enough for the encoder to see it, and stops with its friction at that
+    side's limit of the band, ``c·i − t = s·τc/r_s``, also where the goal moved by one pulse or none (the servo's
+    band is about ±0.9 pulse: without the approach those motors would not move at all)."""
+    plant = believed_plant(description, nominal_calibration(description))
+    pulse = description.motor.rad_per_pulse
+    commands = np.array([[0.0] * 6, [0.15] * 6, [0.15 + pulse * s for s in (1, -1, 1, -1, 0, 1)]])
+    postures = PostureSet(np.repeat(np.eye(3)[None], 3, axis=0), np.zeros((3, 3)), commands,
+                          np.array([False, True, False]))
+    plan = schedule(plant, postures, PostureSetConfig(first_hold_s=0.05))     # the first hold is not looked at
+    tensions = np.array([2.0, 3.0, 4.0, 5.0, 6.0, 7.0])
+    r_s = description.cables.spindle_radius_m
+    bank = MotorBank(description.motor, 6, initial_position_rad=commands[0])
+    times = np.arange(0.0, plan.duration_s, 1e-3)
+    goals = np.round(plan.goal_at(times) / pulse) * pulse
+    positions, currents = np.empty_like(goals), np.empty_like(goals)
+    for k, goal in enumerate(goals):
+        bank.step(1e-3, mode=OperatingMode.POSITION, torque_enabled=True, goal_position_rad=goal,
+                  load_torque_nm=tensions * r_s)
+        positions[k], currents[k] = np.round(bank.position_rad / pulse) * pulse, bank.current_a
+    driver = slice(0, None, 5)                                     # 200 Hz
+    vision_times = np.arange(0.0, plan.duration_s, 1 / 30)
+    recording = Recording(times[driver], positions[driver], currents[driver], vision_times,
+                          np.repeat(np.eye(3)[None], len(vision_times), axis=0), np.zeros((len(vision_times), 3)))
+    found, _ = extract(recording, pulse)
+    assert len(found) == 2
+    gain = description.motor.torque_constant_n_m_per_a / r_s
+    for posture, sign in zip(found, approach_signs(postures)[1:]):
+        np.testing.assert_array_equal(posture.approach, np.full(6, sign))
+        read = tension_from_current(description, np.full(6, gain), posture.current_a, posture.approach)
+        assert np.all(np.abs(read - tensions) < CURRENT_TENSION_SIGMA_N)
