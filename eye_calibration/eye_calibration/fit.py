@@ -197,6 +197,10 @@ class StaticResiduals:
 
     def blocks(self, calibration: Calibration, start: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Normalised residuals by sensor: ``vision`` (P, 3), ``position`` (P, 3), ``tension`` (P, 6)."""
+        return self.blocks_and_rest(calibration, start)[0]
+
+    def blocks_and_rest(self, calibration: Calibration, start: np.ndarray | None = None):
+        """:meth:`blocks` and the rest orientations (P, 3, 3) they were computed at."""
         rotations, tensions, reported, centres = self.predict(calibration, start)
         vision = Rotation.from_matrix(np.swapaxes(reported, -1, -2) @ self.data.vision_rotations).as_rotvec()
         measured = tension_from_current(self.nominal, calibration.value("muscles.current_to_tension"),
@@ -204,7 +208,7 @@ class StaticResiduals:
         return {"vision": vision / (VISION_ROTATION_SIGMA_RAD * self.scale["vision"]),
                 "position": (self.data.camera_in_panel_m - centres) / (VISION_POSITION_SIGMA_M * self.scale["position"]),
                 "tension": (measured - tensions) / (self.tension_sigma_n * self.scale["tension"]),
-                "frames": self.frames(calibration) / GAUGE_SIGMA_RAD}
+                "frames": self.frames(calibration) / GAUGE_SIGMA_RAD}, rotations
 
     def frames(self, calibration: Calibration) -> np.ndarray:
         """The common rotations (rad) of the head-point and of the insertion corrections (module doc)."""
@@ -214,7 +218,12 @@ class StaticResiduals:
                                common_rotation(muscles.insertion_eye_m, insertions - muscles.insertion_eye_m)])
 
     def vector(self, calibration: Calibration, start: np.ndarray | None = None) -> np.ndarray:
-        return np.concatenate([block.ravel() for block in self.blocks(calibration, start).values()])
+        return self.vector_and_rest(calibration, start)[0]
+
+    def vector_and_rest(self, calibration: Calibration, start: np.ndarray | None = None):
+        """:meth:`vector` and the rest orientations (P, 3, 3) it was computed at."""
+        blocks, rotations = self.blocks_and_rest(calibration, start)
+        return np.concatenate([block.ravel() for block in blocks.values()]), rotations
 
 
 def _least_squares(residual, jacobian, count: int, max_nfev: int, start: np.ndarray | None = None):
@@ -270,7 +279,9 @@ def _stage(residual_of, parameters, prior: Calibration, max_nfev: int, constrain
 
     result = _least_squares(residual, jacobian, len(parameters), max_nfev, start)
     data = residual(result.x)
-    matrix = jacobian(result.x)
+    # The trust-region method evaluates the Jacobian again after every step it accepts, so its last one is at
+    # its solution: the data rows, above the priors'.
+    matrix = result.jac[:-len(parameters)]
     measured = data[:data.size - constraints]
     dof = max(1, measured.size - int(np.count_nonzero(np.linalg.svd(matrix, compute_uv=False) > DATA_RANK_TOLERANCE)))
     variance_factor = max(1.0, float(measured @ measured) / dof)
@@ -289,14 +300,23 @@ def fit_static(nominal: EyeDescription, prior: Calibration, postures: list[Settl
     def overlay(x):
         return calibration_from(x, parameters, prior)
 
+    last_rest: dict[bytes, np.ndarray] = {}           # the rest orientations of the last residual evaluated
+
+    def vector(x):
+        values, rest = residuals.vector_and_rest(overlay(x))
+        last_rest.clear()
+        last_rest[x.tobytes()] = rest
+        return values
+
     def near(x):
         # A forward-difference step moves the rest by microradians: Newton from x's rest takes half the iterations.
-        rest = residuals.predict(overlay(x))[0]
+        rest = last_rest.get(x.tobytes())
+        if rest is None:
+            rest = residuals.predict(overlay(x))[0]
         return lambda shifted: residuals.vector(overlay(shifted), rest)
 
     def fit(start=None):
-        return _stage(lambda x: residuals.vector(overlay(x)), parameters, prior, max_nfev, FRAME_CONSTRAINTS, start,
-                      near)
+        return _stage(vector, parameters, prior, max_nfev, FRAME_CONSTRAINTS, start, near)
 
     stage = fit()
     if stage.converged:
