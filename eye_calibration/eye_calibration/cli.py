@@ -63,7 +63,7 @@ def calibrate_recording(recording: Recording, nominal: EyeDescription, robot_nam
     return result, report
 
 
-def _coverage(report: dict) -> dict:
+def truth_coverage(report: dict) -> dict:
     """Of the identified parameters, how many 95 % intervals hold the truth (offline runs only)."""
     rows = [row for stage in ("static", "dynamic") if stage in report for row in report[stage]["parameters"]
             if row["identified"] and "truth_in_interval" in row]
@@ -88,9 +88,9 @@ def run(args) -> dict:
                                          f"eye-calibrate run --robot {args.robot} --seed {args.seed}",
                                          truth=robot.calibration)
     report.update({"robot": args.robot, "postures_planned": len(postures), "schedule_s": plan.duration_s,
-                   "coverage": _coverage(report), "record_wall_s": recorded - clock,
+                   "coverage": truth_coverage(report), "record_wall_s": recorded - clock,
                    "fit_wall_s": time.perf_counter() - recorded})
-    return _write(result, args.out, report)
+    return write_overlay(result, args.out, report)
 
 
 def fit(args) -> dict:
@@ -101,10 +101,11 @@ def fit(args) -> dict:
     result, report = calibrate_recording(recording, nominal, f"calibrated from {args.bag}",
                                          f"eye-calibrate fit {args.bag}")
     report["bag"] = args.bag
-    return _write(result, args.out, report)
+    return write_overlay(result, args.out, report)
 
 
-def _write(result, out: str, report: dict) -> dict:
+def write_overlay(result, out: str, report: dict) -> dict:
+    """Write ``result``'s calibration overlay to ``out`` (YAML); ``report`` with ``out`` and ``converged``."""
     write_calibration(result.calibration, out, "Calibration of the robotic eye by eye-calibrate (issue 11).\n"
                       "uncertainty: posterior standard deviation (1 sigma); see the JSON report for the\n"
                       "identifiability and the held-out residuals.")

@@ -12,6 +12,7 @@
   <exec_depend>eye_controller</exec_depend>
   <exec_depend>eye_vision</exec_depend>
   <exec_depend>eye_dynamixel_driver</exec_depend>
+  <exec_depend>eye_calibration</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>

@@ -32,6 +32,7 @@ setup(
             "eye-graph = eye_bringup.graph_cli:main",
             "eye-bag = eye_bringup.bag_cli:main",
             "eye-demo = eye_bringup.demo:main",
+            "eye-calibrate-graph = eye_bringup.calibration_graph:main",
         ],
     },
 )
