@@ -243,8 +243,9 @@ def record_through_graph(options: GraphCalibration, log: Callable[[str], None]) 
         raise CalibrationError(f"the recorder exited with code {recorder.returncode}: the bag {options.bag} may be "
                                f"incomplete (eye-bag recover); nothing fitted")
     log(f"schedule done in {run_wall_s:.1f} s wall; graph stopped")
+    holds = start_s + (plans[0].times_s[0] + plan.hold_windows_s)   # the schedule starts after the lead-in
     return {"bag": str(options.bag), "profile": profile.name, "postures_planned": len(plan.postures),
-            "schedule_s": plan.duration_s, "start_s": start_s, "run_wall_s": run_wall_s, "timing": timing}
+            "schedule_s": plan.duration_s, "plans_sent": len(plans), "holds_s": holds.tolist(), "run_wall_s": run_wall_s, "timing": timing}
 
 
 def calibrate_through_graph(options: GraphCalibration, log: Callable[[str], None]) -> dict:
