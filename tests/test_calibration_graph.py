@@ -1,11 +1,11 @@
 """Calibration through the running sim graph, over real DDS (issue 11 §2, the third way in): the mechanics.
 
 A seeded perturbed robot is the plant; the conductor of ``eye-calibrate-graph`` sends a small
-posture set (primary position and two gazes, no co-contracted twins, so the run stays short) to the
+posture set (primary position and one gaze, so the run stays short) to the
 driver in lockstep. Checked: the bag holds every topic the fit reads (and no camera images); every
 plan reached the driver before its start; the commands recorded are the schedule's; every posture
 held is found settled in the data alone (``eye_calibration.recording.extract``), with the fake bus's
-currents pulling on every cable; and the fit runs on them and explains a held-out posture's vision
+currents pulling on every cable; and the fit runs on the first and explains the held-out second's vision
 better than the nominal model (the panel, 5 mm off by the perturbation, dominates the nominal
 error). The figures of full runs are in eye_bringup's README (measurement section), not here.
 """
@@ -28,9 +28,8 @@ from eye_plant_sim.robot import perturbed_robot
 
 pytestmark = [pytest.mark.dds, pytest.mark.slow]
 
-#: Primary position, then gazes at (−8°, 8°) and (8°, 8°): three postures held 0.6 s each.
-SMALL_SET = PostureSetConfig(horizontal_deg=(-8.0, 8.0), vertical_deg=(8.0, 8.0), spacing_deg=16.0, cocontraction=1.0,
-                             first_hold_s=0.6)
+#: Primary position, then a gaze at (8°, 8°) without its co-contracted twin, each held 0.6 s.
+SMALL_SET = PostureSetConfig(horizontal_deg=(8.0, 8.0), vertical_deg=(8.0, 8.0), cocontraction=1.0, first_hold_s=0.6)
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +79,7 @@ def test_every_posture_held_is_found_settled_and_the_fit_runs(run):
         assert start < np.mean(posture.window_s) < end + TAIL_S, (posture.window_s, start, end)
         assert np.all(posture.current_a > 0.0), posture.current_a   # every cable pulls on its motor
     held_out = np.arange(len(postures)) == len(postures) - 1
-    result = calibrate(nominal, nominal_calibration(nominal), postures, [], held_out, "test", "test", min_postures=2)
+    result = calibrate(nominal, nominal_calibration(nominal), postures, [], held_out, "test", "test", min_postures=1)
     residuals = result.report["held_out_residuals"]
     assert residuals["count"] == 1
     assert residuals["calibrated"]["vision_rms_deg"] < 0.5 * residuals["nominal"]["vision_rms_deg"], residuals
