@@ -67,9 +67,10 @@ from eye_description.frames import MUSCLES
 from eye_description.messages import joint_trajectory
 from eye_plant_sim.robot import load_robot_description
 
-#: Each plan is sent this long before it starts (of the robot's time), inside the hold whose constant goal
-#: it replaces; well ahead of the 20 ms of simulated time the conductor releases at a time.
-SEND_LEAD_S = 0.1
+#: Each plan is sent this long before it starts (of the robot's time), inside the hold whose constant goal it
+#: replaces: a plan starts at a hold's middle, so it must be below half a hold (0.3 s), and the plan may arrive
+#: up to this plus the driver's ``plan_late_tolerance_s`` (0.1 s) late and still start within the hold.
+SEND_LEAD_S = 0.2
 #: The first plan starts this long after it is sent, s of the robot's time.
 START_DELAY_S = 0.2
 #: After the last plan's end, the robot's time let pass before the graph stops, s.
@@ -222,6 +223,9 @@ def record_through_graph(options: GraphCalibration, log: Callable[[str], None]) 
     with GraphRunner(profile, log_dir=options.log_dir, sink=lambda line: None) as runner:
         began = time.monotonic()
         # While the nodes start: the posture set, screened for every robot the model's uncertainty allows.
+        if min(config.hold_s, config.first_hold_s) <= 2.0 * SEND_LEAD_S:
+            raise CalibrationError(f"holds of {min(config.hold_s, config.first_hold_s):g} s: a plan is sent "
+                                   f"{SEND_LEAD_S:g} s before a hold's middle, so a hold must exceed {2 * SEND_LEAD_S:g} s")
         plan = calibration_schedule(nominal, nominal_calibration(nominal), config)
         log(f"{len(plan.postures)} postures, {plan.duration_s:.1f} s of the robot's time; graph "
             f"{profile.name}: {', '.join(n.name for n in profile.nodes)}")
@@ -248,14 +252,13 @@ def record_through_graph(options: GraphCalibration, log: Callable[[str], None]) 
             "schedule_s": plan.duration_s, "plans_sent": len(plans), "holds_s": holds.tolist(), "run_wall_s": run_wall_s, "timing": timing}
 
 
-def calibrate_through_graph(options: GraphCalibration, log: Callable[[str], None]) -> dict:
-    """The calibration through the graph (module doc), with rclpy initialised: the report of ``eye-calibrate fit``
-    on the recorded bag with the run's figures, the overlay written to ``options.out``.
+def fit_recorded_run(options: GraphCalibration, run: dict, log: Callable[[str], None]) -> dict:
+    """Step 3 of the module doc, no rclpy: the fit of ``eye-calibrate fit`` on the bag of ``run`` (from
+    :func:`record_through_graph`), the overlay written to ``options.out``; the fit's report with the run's figures.
 
-    Raises :class:`~eye_calibration.fit.CalibrationError` (nothing written) when the run or the fit fails.
+    Raises :class:`~eye_calibration.fit.CalibrationError` (nothing written) when the data cannot calibrate.
     """
     truth = load_robot_description(options.robot_file).calibration if options.robot_file else None
-    run = record_through_graph(options, log)
     nominal = load_description()
     clock = time.monotonic()
     recording = recording_from_bag(options.bag)
@@ -269,6 +272,15 @@ def calibrate_through_graph(options: GraphCalibration, log: Callable[[str], None
     log(f"fit: {report['postures']['fit']} postures, {report['postures']['held_out']} held out, "
         f"{report['fit_wall_s']:.1f} s wall")
     return write_overlay(result, str(options.out), report)
+
+
+def calibrate_through_graph(options: GraphCalibration, log: Callable[[str], None]) -> dict:
+    """The calibration through the graph (module doc), with rclpy initialised: :func:`record_through_graph`, then
+    :func:`fit_recorded_run`. Raises :class:`~eye_calibration.fit.CalibrationError` (nothing written) when the run
+    or the fit fails."""
+    if options.robot_file:
+        load_robot_description(options.robot_file)   # a robot the plant would refuse, before the graph starts
+    return fit_recorded_run(options, record_through_graph(options, log), log)
 
 
 def _parser() -> argparse.ArgumentParser:
