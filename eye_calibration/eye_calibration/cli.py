@@ -142,10 +142,15 @@ def main(argv=None) -> int:
     except (CalibrationError, DescriptionError) as error:
         result = {"converged": False, "error": str(error), "out": None}
         status = EXIT_NOT_CALIBRATED if isinstance(error, CalibrationError) else 2
-    if status and not args.json:
-        print(f"eye-calibrate: {result['error']} (nothing written)", file=sys.stderr)
+    return print_outcome("eye-calibrate", result, status, args.json)
+
+
+def print_outcome(program: str, result: dict, status: int, as_json: bool) -> int:
+    """Print a calibration's report, or (status not 0, no ``as_json``) its error on stderr; return ``status``."""
+    if status and not as_json:
+        print(f"{program}: {result['error']} (nothing written)", file=sys.stderr)
     else:
-        print_result(result, args.json)
+        print_result(result, as_json)
     return status
 
 

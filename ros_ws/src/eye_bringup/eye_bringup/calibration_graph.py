@@ -56,11 +56,11 @@ from eye_bringup.demo import RECORDER_NODE, RELEASE_TOPIC, Conductor, _timing, _
 from eye_bringup.graph import GraphError, GraphRunner, Profile, load_profile
 from eye_bringup.recorder_node import DEFAULT_EXCLUDE
 from eye_calibration.bag import recording_from_bag
-from eye_calibration.cli import EXIT_NOT_CALIBRATED, calibrate_recording, truth_coverage, write_overlay
+from eye_calibration.cli import (EXIT_NOT_CALIBRATED, calibrate_recording, print_outcome, truth_coverage,
+                                 write_overlay)
 from eye_calibration.fit import CalibrationError
 from eye_calibration.postures import PostureSetConfig
 from eye_description.calibration import nominal_calibration
-from eye_description.cli_output import print_result
 from eye_description.description import load_description
 from eye_description.fields import DescriptionError
 from eye_description.frames import MUSCLES
@@ -333,11 +333,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         rclpy.try_shutdown()
     result["wall_s"] = time.monotonic() - began
-    if status and not args.json:
-        print(f"eye-calibrate-graph: {result['error']} (nothing written)", file=sys.stderr)
-    else:
-        print_result(result, args.json)
-    return status
+    return print_outcome("eye-calibrate-graph", result, status, args.json)
 
 
 if __name__ == "__main__":
