@@ -1,13 +1,13 @@
 """Calibration through the running sim graph, over real DDS (issue 11 §2, the third way in): the mechanics.
 
-A seeded perturbed robot is the plant; the conductor of ``eye-calibrate-graph`` sends a small
-posture set (primary position and one gaze, so the run stays short) to the
-driver in lockstep. Checked: the bag holds every topic the fit reads (and no camera images); every
-plan reached the driver before its start; the commands recorded are the schedule's; every posture
-held is found settled in the data alone (``eye_calibration.recording.extract``), with the fake bus's
-currents pulling on every cable; and the fit runs on the first and explains the held-out second's vision
-better than the nominal model (the panel, 5 mm off by the perturbation, dominates the nominal
-error). The figures of full runs are in eye_bringup's README (measurement section), not here.
+A seeded perturbed robot is the plant; the conductor of ``eye-calibrate-graph`` sends a small posture
+set (primary position and one gaze, so the run stays short) to the driver in lockstep. Checked: the
+bag holds every topic the fit reads (and no camera images); every plan reached the driver before its
+start; the commands recorded are the schedule's; every posture held is found settled in the data
+alone (``eye_calibration.recording.extract``), with the fake bus's currents pulling on every cable;
+and the fit runs on the first and explains the held-out second's vision better than the nominal model
+(the panel, 5 mm off by the perturbation, dominates the nominal error). The figures of full runs are
+in eye_bringup's README (its calibration section), not here.
 """
 
 from __future__ import annotations
