@@ -165,10 +165,6 @@ class CalibrationConductor(Conductor):
         if self.refused:
             raise CalibrationError(f"the driver refused calibration plans ({self.refused}); see its /diagnostics")
 
-    def now_ns(self) -> int:
-        """The robot's time, ns: reached simulated time in lockstep, else the node clock."""
-        return self.reached_ns if self.lockstep else self.get_clock().now().nanoseconds
-
     def wait_for_driver_and_vision(self, timeout_s: float = 60.0) -> None:
         """Until the driver's motor states have come (in lockstep the plant's state too) and the driver's reader
         of ``eye/motor_trajectory`` has matched the conductor's writer; in real time also a vision estimate."""
@@ -194,7 +190,7 @@ class CalibrationConductor(Conductor):
         """Send ``plans`` (their times from a start :data:`START_DELAY_S` from now), each :data:`SEND_LEAD_S`
         before it starts; let time pass to the last one's end and :data:`TAIL_S`, then hear the driver once more
         (CalibrationError if it faulted or refused a plan). Returns the start, s of the robot's clock."""
-        start_ns = self.now_ns() + int(START_DELAY_S * 1e9)
+        start_ns = int(round((self.now_s() + START_DELAY_S) * 1e9))
         with tqdm(total=len(plans), desc="postures", unit="plan", file=sys.stderr, disable=None, leave=False) as bar:
             for plan in plans:
                 self._wait_until(start_ns + int((plan.start_s - SEND_LEAD_S) * 1e9))
@@ -210,7 +206,7 @@ class CalibrationConductor(Conductor):
         return start_ns * 1e-9
 
     def _wait_until(self, time_ns: int) -> None:
-        remaining_s = (time_ns - self.now_ns()) * 1e-9
+        remaining_s = time_ns * 1e-9 - self.now_s()
         if remaining_s > 0.0:
             self.spin_for(remaining_s)
 
