@@ -91,7 +91,8 @@ from eye_bringup.graph import GraphRunner, Profile, load_profile
 from eye_bringup.recorder_node import DEFAULT_EXCLUDE
 from eye_bringup.ros_interop import DDS_MATCH_SETTLE_S
 from eye_controller.execution import SETTLE_S as BATCH_SETTLE_S
-from eye_controller.plant_models import PlantModels
+from eye_controller.planner import PlannerConfig
+from eye_controller.plant_models import EQUILIBRIUM_MARGIN_N, PlantModels
 from eye_controller.saccade_planner_node import LOCKSTEP_START_DELAY_S
 from eye_controller.targets import TorsionRule, direction_from_angles, saccade_walk
 from eye_description.description import load_description
@@ -458,7 +459,7 @@ class DemoOptions:
     mismatch_seed: int = 1
     mismatch_gaze_deg: float = 12.0
     mismatch_rounds: int = 2
-    mismatch_targets: int = 4
+    mismatch_targets: int = 2
     mismatch_calibration: Path | None = None
 
 
@@ -565,6 +566,12 @@ def write_mismatched_robot(seed: int, path: Path) -> None:
             raise RuntimeError(f"eye-sim perturb --seed {seed} failed: {path.with_suffix('.json')}")
 
 
+#: The mismatched robot's planner plans with the margins of an uncertain model, as ``eye-plan batch
+#: --uncertainty-z 2 --margin-n 1`` (eye_controller README): without them, its cables went below the minimum.
+UNCERTAIN_MODEL_MARGINS = {"uncertainty_z": 2.0, "equilibrium_margin_n": EQUILIBRIUM_MARGIN_N + 1.0,
+                           "tension_margin_n": PlannerConfig.tension_margin_n + 1.0}
+
+
 def run_mismatched(options: DemoOptions, log: Callable[[str], None], calibration: Path | None = None) -> dict:
     """The mismatched robot (module doc, 4.): with ``calibration``, the "after calibration" stage."""
     robot = options.out / f"robot_seed{options.mismatch_seed}.yaml"
@@ -572,7 +579,7 @@ def run_mismatched(options: DemoOptions, log: Callable[[str], None], calibration
         write_mismatched_robot(options.mismatch_seed, robot)
     stage = "mismatched_calibrated" if calibration is not None else "mismatched"
     bag = options.out / f"{stage}_bag"
-    planner = {"correction_enabled": False, "adaptation_enabled": False}
+    planner = {"correction_enabled": False, "adaptation_enabled": False, **UNCERTAIN_MODEL_MARGINS}
     if calibration is not None:
         planner["calibration_file"] = str(calibration)
     minimum = PlantModels(load_description()).model.min_tension_n
