@@ -34,7 +34,7 @@ from eye_controller.execution import SETTLE_S, ExecutedRun, NonlinearPlant, Plan
 from eye_controller.oculometrics import fit_duration, fit_peak_velocity, profile_shape
 from eye_controller.optimal_control import CostWeights
 from eye_controller.planner import PlannerConfig, SaccadePlan, SaccadePlanner
-from eye_controller.plant_models import PlantModels
+from eye_controller.plant_models import EQUILIBRIUM_MARGIN_N, PlantModels
 from eye_controller.qp import SOLVERS
 from eye_controller.statistics import SaccadeRun, batch_statistics
 from eye_controller.targets import TorsionRule, direction_from_angles, random_saccades, saccade_walk
@@ -53,8 +53,6 @@ SERIES_DIRECTIONS = {"right": ((-1.0, 0.0), "LR", "MR"), "left": ((1.0, 0.0), "M
                      "up": ((0.0, 1.0), "SR", "IR"), "down": ((0.0, -1.0), "IR", "SR")}
 #: After the plan's last command, when the tensions count as the held step, s.
 HOLD_AFTER_S = 0.2
-#: The planner's tension floor of its target equilibria above the minimum, N (PlantModels' default).
-EQUILIBRIUM_MARGIN_N = 0.5
 
 
 def _planner(args) -> SaccadePlanner:
