@@ -14,11 +14,14 @@ holds what it decides, on the mechanisms of :mod:`eye_controller.closed_loop`:
    :data:`SETTLED_WINDOW_S`), and whether the motors still held the saccade's last command (within
    :data:`HELD_TOLERANCE_RAD`: else another node has commanded them since). After the primary: if the miss exceeds the threshold (and is
    plausible, :func:`~eye_controller.closed_loop.plausible`) and correction is on, one
-   **corrective** saccade to :func:`~eye_controller.closed_loop.corrected_aim` ``T L⁻¹ A``, from
-   the aim the motors hold. After a corrective saccade the trial ends: at most one per trial.
+   **corrective** saccade to :func:`~eye_controller.closed_loop.corrected_aim` through the learnt
+   landing sensitivity (:class:`~eye_controller.closed_loop.LandingSensitivity`; ``T L⁻¹ A`` where
+   that aim has no no-slack equilibrium), from the aim the motors hold. After a corrective saccade the
+   trial ends: at most one per trial; its landing and the primary's are a secant the sensitivity
+   learns from. The same rules as ``eye-plan batch --correct --adapt``.
 3. When a trial ends (its last landing, or a corrective saccade that could not be planned,
    :meth:`TrialLoop.corrective_refused`), adaptation, when on, learns from its last landing:
-   the network moves toward ``T L⁻¹ A`` of the last saccade (normalised LMS). A landing that was
+   the network moves toward the corrected aim of the last saccade (normalised LMS). A landing that was
    not still or not held, or a miss beyond the plausible (a fault: a slack cable, an eye that escaped), is
    neither corrected nor learnt from.
 
@@ -33,8 +36,8 @@ from dataclasses import dataclass, replace
 
 from scipy.spatial.transform import Rotation
 
-from eye_controller.closed_loop import (CORRECTION_THRESHOLD_RAD, PLAUSIBLE_MISS_RAD, AimAdaptation, corrected_aim,
-                                       miss_rad, plausible)
+from eye_controller.closed_loop import (CORRECTION_THRESHOLD_RAD, PLAUSIBLE_MISS_RAD, AimAdaptation,
+                                       LandingSensitivity, aim_and_landing_steps, corrected_aim, miss_rad, plausible)
 from eye_controller.execution import SETTLE_S
 
 #: The eye counts as still at its landing when it turned less than this over :data:`SETTLED_WINDOW_S`, rad: 5 °/s,
@@ -123,6 +126,7 @@ class TrialLoop:
         self.feasible = feasible
         self.settings = settings
         self.adaptation = adaptation if adaptation is not None else AimAdaptation()
+        self.sensitivity = LandingSensitivity()
         self.trials = 0
         self.counts = {"corrective_saccades": 0, "corrective_refusals": 0, "landings": 0, "faults": 0,
                        "unsettled": 0, "not_held": 0, "superseded": 0}
@@ -131,6 +135,8 @@ class TrialLoop:
         self._awaiting: Aim | None = None
         self._primary_miss_rad = math.nan
         self._last_landing: tuple[Aim, Rotation] | None = None
+        #: The trial's primary aim and landing, the first end of the sensitivity's secant.
+        self._primary_landing: tuple[Rotation, Rotation] | None = None
 
     def configure(self, **changes) -> None:
         """Change :class:`LoopSettings` fields (checked); effective from the next decision."""
@@ -170,6 +176,7 @@ class TrialLoop:
         self._last_landing = (aim, landed)
         if aim.saccade == "primary":
             self._primary_miss_rad = miss
+            self._primary_landing = (aim.aim, landed)
         sound = settled and held and plausible(aim.target, landed)
         if not held:
             decision = "not_held"
@@ -182,12 +189,15 @@ class TrialLoop:
             self.counts["faults"] += 1
         elif aim.saccade == "corrective":
             decision = "final"
+            self.sensitivity.update(aim.target, *aim_and_landing_steps(*self._primary_landing, aim.aim, landed))
         elif miss <= self.settings.threshold_rad:
             decision = "within_threshold"
         elif not self.settings.correct:
             decision = "correction_off"
         else:
-            second = corrected_aim(aim.target, aim.aim, landed)
+            second = corrected_aim(aim.target, aim.aim, landed, self.sensitivity.jacobian(aim.target))
+            if not self.feasible(second):
+                second = corrected_aim(aim.target, aim.aim, landed)
             decision = "corrective" if self.feasible(second) else "outside_workspace"
             if decision == "corrective":
                 corrective = Aim(aim.trial, "corrective", aim.target, second, miss_rad(aim.target, second))
@@ -206,5 +216,6 @@ class TrialLoop:
     def _learn(self, aim: Aim, landed: Rotation) -> bool:
         if not self.settings.adapt:
             return False
-        self.adaptation.update(aim.target, corrected_aim(aim.target, aim.aim, landed))
+        self.adaptation.update(aim.target, corrected_aim(aim.target, aim.aim, landed,
+                                                         self.sensitivity.jacobian(aim.target)))
         return True

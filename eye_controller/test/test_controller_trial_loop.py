@@ -76,6 +76,7 @@ def test_a_miss_beyond_the_threshold_gets_one_corrective_saccade_that_lands_clos
     assert low > minimum                                          # no cable went slack on the way
     assert corrective.adaptation_updated and loop.adaptation.updates == 1
     assert loop.counts["corrective_saccades"] == 1
+    assert loop.sensitivity.updates == 1                          # the primary and corrective landings: one secant
 
     # The next trial to the same target aims where the first landing taught, and its primary lands closer.
     aim, (primary_2, *_), _ = _trial(planner, robot, loop, target, rule.primary_orientation)
