@@ -52,7 +52,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 from tqdm import tqdm
 
 from eye_bringup.calibration_plans import TimedPlan, calibration_plans, calibration_schedule
-from eye_bringup.demo import RECORDER_NODE, RELEASE_TOPIC, Conductor, _timing, _wait_for_recorder
+from eye_bringup.demo import (RECORDER_NODE, RELEASE_TOPIC, Conductor, graph_timing,
+                              wait_for_profile_recorder)
 from eye_bringup.graph import GraphError, GraphRunner, Profile, load_profile
 from eye_bringup.recorder_node import DEFAULT_EXCLUDE
 from eye_calibration.bag import recording_from_bag
@@ -227,7 +228,7 @@ def record_through_graph(options: GraphCalibration, log: Callable[[str], None]) 
             f"{profile.name}: {', '.join(n.name for n in profile.nodes)}")
         conductor = CalibrationConductor(profile.lockstep, 1.0 / options.camera_rate_hz)
         try:
-            _wait_for_recorder(conductor, profile)
+            wait_for_profile_recorder(conductor, profile)
             conductor.wait_for_driver_and_vision()
             plans = calibration_plans(plan, conductor.present_positions(), config.move_speed_rad_s,
                                       (nominal.motor.position_limit_min_rad, nominal.motor.position_limit_max_rad))
@@ -235,7 +236,7 @@ def record_through_graph(options: GraphCalibration, log: Callable[[str], None]) 
             run_began = time.monotonic()
             start_s = conductor.run_plans(plans)
             run_wall_s = time.monotonic() - run_began
-            timing = _timing(runner, conductor, began)
+            timing = graph_timing(runner, conductor, began)
         finally:
             conductor.close()
     recorder = runner.outcomes[RECORDER_NODE]

@@ -480,7 +480,7 @@ def _profile(options: DemoOptions, bag: Path, overrides: dict[str, dict], exclud
     return profile
 
 
-def _wait_for_recorder(conductor: Conductor, profile: Profile) -> None:
+def wait_for_profile_recorder(conductor: Conductor, profile: Profile) -> None:
     """:meth:`Conductor.wait_for_recorder` on the profile's ROS nodes and its recorder's exclusions."""
     recorder = profile.node(RECORDER_NODE)
     exclude = set(recorder.parameters.get("exclude", DEFAULT_EXCLUDE))
@@ -488,7 +488,7 @@ def _wait_for_recorder(conductor: Conductor, profile: Profile) -> None:
                                  if n.ros_args and n.name != RECORDER_NODE], exclude)
 
 
-def _timing(runner: GraphRunner, conductor: Conductor, began_s: float) -> dict:
+def graph_timing(runner: GraphRunner, conductor: Conductor, began_s: float) -> dict:
     """CPU seconds per wall second of each node so far, and the simulated seconds per wall second."""
     wall = time.monotonic() - began_s
     timing = {"wall_s": wall, "cpu_s_per_s": {name: cpu / wall for name, cpu in runner.cpu_seconds().items()}}
@@ -518,7 +518,7 @@ def run_six_cable(options: DemoOptions, log: Callable[[str], None]) -> dict:
         loop_times, loop_commands = closed_loop_knots(models, options.loop_deg, options.loop_speed_rad_s)
         conductor = Conductor(not options.real_time, 1.0 / options.camera_rate_hz)
         try:
-            _wait_for_recorder(conductor, profile)
+            wait_for_profile_recorder(conductor, profile)
             conductor.wait_for_graph()
             conductor.wait_for_planner()
             log(f"six-cable graph up: {', '.join(runner.alive())}")
@@ -543,7 +543,7 @@ def run_six_cable(options: DemoOptions, log: Callable[[str], None]) -> dict:
                 log("closed motor path: orientation back to within "
                     f"{max(result['loop_return_error_deg']):.4f} deg of its start after each of "
                     f"{options.loop_cycles} loops")
-            result["timing"] = _timing(runner, conductor, began)
+            result["timing"] = graph_timing(runner, conductor, began)
             log(_timing_line(result["timing"]))
         finally:
             conductor.close()
@@ -596,7 +596,7 @@ def run_mismatched(options: DemoOptions, log: Callable[[str], None], calibration
         began = time.monotonic()
         conductor = Conductor(not options.real_time)
         try:
-            _wait_for_recorder(conductor, profile)
+            wait_for_profile_recorder(conductor, profile)
             conductor.wait_for_graph()
             conductor.wait_for_planner()
             log(f"{stage} graph up (plant: {robot.name}): {', '.join(runner.alive())}")
@@ -606,7 +606,7 @@ def run_mismatched(options: DemoOptions, log: Callable[[str], None], calibration
                     for target in targets:
                         _trial(conductor, target, result["refusals"])
                         bar.update()
-            result["timing"] = _timing(runner, conductor, began)
+            result["timing"] = graph_timing(runner, conductor, began)
             log(_timing_line(result["timing"]))
         finally:
             conductor.close()
@@ -643,7 +643,7 @@ def run_nori(options: DemoOptions, log: Callable[[str], None]) -> dict:
         began = time.monotonic()
         conductor = Conductor(not options.real_time, 1.0 / options.camera_rate_hz)
         try:
-            _wait_for_recorder(conductor, profile)
+            wait_for_profile_recorder(conductor, profile)
             conductor.wait_for_graph()
             log(f"Nori graph up: {', '.join(runner.alive())}")
             conductor.spin_until(conductor.settled, 30.0, "Nori's eye to rest")
@@ -661,7 +661,7 @@ def run_nori(options: DemoOptions, log: Callable[[str], None]) -> dict:
                     result["torsion_truth_deg"].append(truth - truth0)
                     result["torsion_vision_deg"].append(vision - vision0)
                     bar.update()
-            result["timing"] = _timing(runner, conductor, began)
+            result["timing"] = graph_timing(runner, conductor, began)
             log(_timing_line(result["timing"]))
         finally:
             conductor.close()
