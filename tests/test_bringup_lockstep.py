@@ -22,7 +22,7 @@ import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 
-from eye_bringup.analysis import analyze, summary_lines
+from eye_bringup.analysis import PLANT_STATUS, analyze, summary_lines
 from eye_bringup.bag import BagReader
 from eye_bringup.demo import DemoOptions, run_six_cable
 from eye_bringup.graph import GraphRunner, load_profile
@@ -85,6 +85,13 @@ def _bus_cycle_gaps_ms(diagnostics: list) -> list[float]:
     return gaps
 
 
+def _plant_counts(diagnostics: list, key: str) -> list[float]:
+    """The plant's ``key`` (a count: ``accepted`` motor reports, ``input_gaps``) in each of its /diagnostics windows
+    received so far."""
+    return [float(kv.value) for array in list(diagnostics) for status in array.status
+            if status.name == PLANT_STATUS for kv in status.values if kv.key == key]
+
+
 def test_real_time_stall_is_reported_by_the_driver_the_plant_and_the_report(tmp_path, ros_probe):
     bag = tmp_path / "bag"
     profile = (load_profile("sim").select(exclude=("torsion_estimator", "saccade_planner")).real_time()
@@ -95,14 +102,18 @@ def test_real_time_stall_is_reported_by_the_driver_the_plant_and_the_report(tmp_
     with GraphRunner(profile, sink=lambda line: None) as runner:
         # The stall must fall while the bus cycles and be reported before the graph stops: wait for the
         # driver's own windows (two before, one with the stall after), not for fixed times.
-        ros_probe.wait(lambda: len(_bus_cycle_gaps_ms(diagnostics)) >= 2 and bag.exists(), 120.0,
-                       "two bus-cycle windows on /diagnostics and the bag")
+        # The plant must have the driver's reports before the stall: one that never had one has no newest
+        # report to run past (DDS may match the plant to the driver's topic late on a loaded host).
+        ros_probe.wait(lambda: len(_bus_cycle_gaps_ms(diagnostics)) >= 2 and bag.exists()
+                       and max(_plant_counts(diagnostics, "accepted"), default=0.0) > 0, 120.0,
+                       "two bus-cycle windows and the plant's accepted motor reports on /diagnostics, and the bag")
         driver = runner.running["dynamixel_driver"].process.pid
         os.kill(driver, signal.SIGSTOP)
         time.sleep(1.5)
         os.kill(driver, signal.SIGCONT)
-        ros_probe.wait(lambda: max(_bus_cycle_gaps_ms(diagnostics)) > 1000.0, 60.0,
-                       "the driver's window with the 1.5 s stall on /diagnostics")
+        ros_probe.wait(lambda: max(_bus_cycle_gaps_ms(diagnostics)) > 1000.0
+                       and max(_plant_counts(diagnostics, "input_gaps"), default=0.0) > 0, 60.0,
+                       "the driver's window with the 1.5 s stall and the plant's input gaps on /diagnostics")
         time.sleep(1.0)                                   # the recorder writes what it has received
     report = analyze(bag)
     assert report.sections["bag"]["pulleys"] == "fixed"
