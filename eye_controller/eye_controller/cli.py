@@ -28,8 +28,8 @@ from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
 from eye_controller.blas import limit_to_one_thread
-from eye_controller.closed_loop import (CORRECTION_THRESHOLD_RAD, AimAdaptation, LandingSensitivity,
-                                       aim_and_landing_steps, corrected_aim, miss_rad, needs_correction, plausible)
+from eye_controller.closed_loop import (CORRECTION_THRESHOLD_RAD, AimAdaptation, MissPrior, corrective_aim, miss_rad,
+                                       needs_correction, plausible)
 from eye_controller.execution import SETTLE_S, ExecutedRun, NonlinearPlant, PlantBatch, split_runs
 from eye_controller.oculometrics import fit_duration, fit_peak_velocity, profile_shape
 from eye_controller.optimal_control import CostWeights
@@ -248,11 +248,11 @@ def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pair
     """
     threshold = np.deg2rad(args.correction_threshold_deg)
     adaptation = AimAdaptation() if args.adapt else None
-    sensitivity = LandingSensitivity()
+    prior = MissPrior.from_models(planner.plant)
     block = 1 if adaptation is not None else len(pairs)
     runs, trials, refusals = [], [], {}
     slack = {"in_flight": 0, "after_plan": 0, "cables": set()}
-    corrective_refusals, faults = {}, 0
+    corrective_refusals, faults, partial = {}, 0, 0
     minimum = float(np.min(planner.limits.tension_min_n))
     feasible = lambda aim: planner.plant.equilibrium(aim).feasible
     for first in _progress(range(0, len(pairs), block), (len(pairs) + block - 1) // block, "trials"):
@@ -275,17 +275,16 @@ def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pair
         for (target, aim, plan, _), first_landing in zip(prepared, landed):
             corrective = None
             if args.correct and needs_correction(target, first_landing, threshold):
-                second_aim = corrected_aim(target, aim, first_landing, sensitivity.jacobian(target))
-                if not feasible(second_aim):
-                    second_aim = corrected_aim(target, aim, first_landing)
-                if feasible(second_aim):
+                second_aim, kept = corrective_aim(target, aim, first_landing, prior, feasible)
+                if kept > 0.0:
                     corrective = planner.plan(second_aim, aim, planner.plant.equilibrium(aim))
                 reason = "aim_outside_workspace" if corrective is None else corrective.reason
                 if corrective is None or not corrective.accepted:
                     corrective_refusals[reason] = corrective_refusals.get(reason, 0) + 1
                     corrective = None
+                partial += corrective is not None and kept < 1.0
             correctives.append(corrective)
-        final, last_aims = list(landed), [aim for _, aim, _, _ in prepared]
+        final = list(landed)
         segments = [(primary, primary_plans, [False] * len(prepared))]
         if any(c is not None for c in correctives):
             held = [c if c is not None else plan for c, plan in zip(correctives, primary_plans)]
@@ -295,7 +294,6 @@ def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pair
             for index, corrective in enumerate(correctives):
                 if corrective is not None:
                     final[index] = Rotation.from_matrix(second["rotations"][index, -1])
-                    last_aims[index] = corrective.target
         counts = [int(round((plan.duration_s + SETTLE_S) / plant.dt_s)) + 1 for plan in primary_plans]
         cut = split_runs(primary, np.arange(max(counts)) * plant.dt_s, counts)
         for index, ((target, aim, plan, _), corrective) in enumerate(zip(prepared, correctives)):
@@ -303,11 +301,10 @@ def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pair
                 _count_slack(slack, samples["tensions"][index] < minimum,
                              0.0 if hold_only[index] else plans[index].duration_s, plant.dt_s)
             runs.append(saccade_run(planner, replace(plan, target=target), cut[index]))
-            if corrective is not None and plausible(target, final[index]):
-                sensitivity.update(target, *aim_and_landing_steps(aim, landed[index], corrective.target, final[index]))
             if adaptation is not None and plausible(target, final[index]):
-                adaptation.update(target, corrected_aim(target, last_aims[index], final[index],
-                                                        sensitivity.jacobian(target)))
+                landings = [(aim, landed[index])] + ([(corrective.target, final[index])] if corrective else [])
+                adaptation.update(target, prior.aim(target, landings))
+                prior.learn(landings)
             faults += not plausible(target, landed[index])
             trials.append({"primary_error_rad": miss_rad(target, landed[index]),
                            "final_error_rad": miss_rad(target, final[index]), "corrected": corrective is not None})
@@ -321,6 +318,7 @@ def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pair
         "corrective_saccades": int(sum(t["corrected"] for t in trials)),
         "corrective_refusals": sum(corrective_refusals.values()),
         "corrective_refusal_reasons": corrective_refusals,
+        "partial_correctives": partial,
         "faults": faults,
         "within_threshold_fraction": float(np.mean(final_errors <= args.correction_threshold_deg)) if len(trials) else None,
         "within_acceptance_fraction": float(np.mean(final_errors <= ACCEPTANCE_ERROR_DEG)) if len(trials) else None,
@@ -332,8 +330,8 @@ def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pair
         "n": args.n, "executed": len(runs), "refusals": refusals, "seed": args.seed, "torsion": args.torsion,
         "min_amp_deg": args.min_amp, "max_amp_deg": args.max_amp, "solver": planner.config.solver,
         "pulleys": args.pulleys, "robot": args.robot, "model": args.model, "margin_n": args.margin_n,
-        "uncertainty_z": args.uncertainty_z, "correct": bool(args.correct), "adapt": bool(args.adapt)})
-    stats["sensitivity"] = sensitivity.summary()
+        "uncertainty_z": args.uncertainty_z, "correct": bool(args.correct), "adapt": bool(args.adapt),
+        "miss_prior": prior.summary()})
     if adaptation is not None:
         windows = [primary_errors[k:k + ADAPTATION_WINDOW] for k in range(0, len(primary_errors), ADAPTATION_WINDOW)]
         stats["adaptation"] = primary_errors.tolist()

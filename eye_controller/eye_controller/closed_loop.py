@@ -13,26 +13,33 @@ in the body frame. Aimed at ``A`` and landed at ``L``, ``E = A⁻¹ L``, and the
 ``T`` is ``T E⁻¹ = T L⁻¹ A`` (:func:`corrected_aim`): the aim is moved past the target by the miss,
 as a corrective saccade moves the eye. For ``A = T`` that is the naive correction ``T L⁻¹ T``.
 
-**The robot's sensitivity** (:class:`LandingSensitivity`). The miss is not constant: where the robot is
-softer or stiffer than the model, its landing moves by ``J δ`` when the aim moves by ``δ`` (body frame),
-with ``J ≠ I`` (measured on perturbed robots: up to 1.45 along one axis for corrective steps of 1–2°). A
-corrective saccade is a secant of that map (:func:`aim_and_landing_steps`); Broyden's rank-one updates of
-``J`` over a coarse gaze basis learn it, and the corrected aim becomes ``A exp(J⁻¹ m)`` with ``m`` the
-landing step wanted (:func:`corrected_aim`; ``J = I`` is ``T L⁻¹ A``).
+**The miss the model's uncertainty explains** (:class:`MissPrior`). The miss is not constant: a robot whose
+statics differ from the model's by ``z`` standard deviations of its stated uncertainty rests, holding the
+model's commands for aim ``A``, at ``A exp(M(A) z)``, with ``M(A)`` (3, P) the uncertainty screen's first-order
+displacements (:meth:`eye_controller.robustness.UncertaintyScreen.displacements`, paper 001 eq. 8 linearised).
+Its landing moves by ``J δ`` when the aim moves by ``δ`` with ``J = I + ∂(M z)/∂A ≠ I`` (measured by finite
+differences on ``eye-sim perturb --seed 1``: singular values up to 1.8, the horizontal axis the most
+sensitive). From a trial's landings the most probable ``z`` (prior ``N(0, I)``, each landing's scatter
+:data:`LANDING_NOISE_RAD`) explains the miss at every aim, and the aim that lands on ``T`` is the fixed
+point ``A exp(M(A) z) = T`` (:meth:`MissPrior.aim`, by Broyden's method in the model; its first step is
+``T L⁻¹ A``). With adaptation on, the landings of every ended trial sharpen the posterior of ``z``
+(:meth:`MissPrior.learn`), so a corrective saccade is aimed with all that the robot has shown so far and
+its own trial's landing.
 
 **Corrective saccades** (:func:`needs_correction`). After a saccade settles, if the measured
 orientation is more than ``threshold_rad`` (default 0.3°) from the target (and less than
 :data:`PLAUSIBLE_MISS_RAD`: a larger miss is a fault, not the model's error), one corrective saccade
 is planned from where the model believes the eye is (the aim it just reached: the held commands
 are that aim's equilibrium) to the corrected aim, as humans make a corrective saccade after an
-undershoot.
+undershoot. Where the model cannot hold the corrected aim without slack, the corrective saccade goes
+part of the way (:func:`pulled_back`: the aim step halved until the model holds it).
 
 **Adaptation** (:class:`AimAdaptation`). A smooth, bounded correction of the aim over the
 workspace, learnt from every trial: a normalised Gaussian radial-basis-function network over
 the target's gaze direction (Fick angles; centres every ``spacing_deg``, width ``width_deg``)
 whose output is the rotation vector ``c`` of the aim ``A = T exp(c^)``. After each trial it moves
-toward the correction the trial measured, ``c* = log(T⁻¹ A*)`` with ``A*`` the corrected aim of
-the trial's last saccade, by the normalised least-mean-squares (delta) rule with gain
+toward the correction the trial measured, ``c* = log(T⁻¹ A*)`` with ``A*`` the corrected aim that
+the trial's landings explain (:meth:`MissPrior.aim`), by the normalised least-mean-squares (delta) rule with gain
 ``rate``; each weight is clipped to ``max_correction_rad``, so the correction is bounded
 everywhere. This is the error-driven gain adaptation that the McLaughlin double-step paradigm
 reveals in humans (the saccade adapts to a consistent post-saccadic error over tens of trials),
@@ -49,6 +56,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from eye_controller.robustness import UncertaintyScreen
 from eye_description.frames import as_gaze_angles
 
 #: Default threshold of the corrective saccade, rad (issue 11: about 0.3°).
@@ -59,24 +67,30 @@ CORRECTION_THRESHOLD_RAD = math.radians(0.3)
 PLAUSIBLE_MISS_RAD = math.radians(8.0)
 
 
-def corrected_aim(target: Rotation, aim: Rotation, landed: Rotation, jacobian: np.ndarray | None = None) -> Rotation:
-    """The aim that lands on ``target`` if aiming at ``aim`` landed at ``landed`` (module doc).
-
-    Without ``jacobian`` the miss is taken as constant near the aim: ``T L⁻¹ A``. With the robot's
-    sensitivity ``jacobian`` (3, 3) of the landing step to the aim step (:func:`aim_and_landing_steps`),
-    the aim step is ``J⁻¹ m`` with ``m = log(A⁻¹ T L⁻¹ A)`` the landing step wanted, so ``J = I`` is ``T L⁻¹ A``.
-    """
-    if jacobian is None:
-        return target * landed.inv() * aim
-    wanted = (aim.inv() * target * landed.inv() * aim).as_rotvec()
-    return aim * Rotation.from_rotvec(np.linalg.solve(jacobian, wanted))
+def corrected_aim(target: Rotation, aim: Rotation, landed: Rotation) -> Rotation:
+    """The aim that lands on ``target`` if aiming at ``aim`` landed at ``landed`` and the miss is constant near the
+    aim (module doc): ``T L⁻¹ A``."""
+    return target * landed.inv() * aim
 
 
-def aim_and_landing_steps(aim: Rotation, landed: Rotation, next_aim: Rotation, next_landed: Rotation):
-    """The secant of the robot's landing map between two aims, rad (3,) each, in the first aim's body frame:
-    the aim step ``log(A₁⁻¹ A₂)`` and the landing step ``log(A₁⁻¹ L₂ L₁⁻¹ A₁)``, equal where the miss is constant."""
-    return ((aim.inv() * next_aim).as_rotvec(),
-            (aim.inv() * next_landed * landed.inv() * aim).as_rotvec())
+def pulled_back(origin: Rotation, aim: Rotation, feasible, halvings: int = 4) -> tuple[Rotation, float]:
+    """``aim``, or the step from ``origin`` toward it halved until ``feasible(aim)``; returns the aim and the
+    fraction of the step kept (0: ``origin`` itself)."""
+    step = (origin.inv() * aim).as_rotvec()
+    for count in range(halvings + 1):
+        fraction = 0.5 ** count
+        candidate = origin * Rotation.from_rotvec(fraction * step)
+        if feasible(candidate):
+            return candidate, fraction
+    return origin, 0.0
+
+
+def corrective_aim(target: Rotation, aim: Rotation, landed: Rotation, prior: "MissPrior",
+                   feasible) -> tuple[Rotation, float]:
+    """The corrective saccade's aim after aiming at ``aim`` landed at ``landed`` (module doc): the aim the landing
+    explains (:meth:`MissPrior.aim`), pulled back toward ``aim`` until ``feasible``; and the fraction of the step
+    kept (0: no corrective saccade the model can hold)."""
+    return pulled_back(aim, prior.aim(target, [(aim, landed)]), feasible)
 
 
 def miss_rad(target: Rotation, landed: Rotation) -> float:
@@ -148,13 +162,7 @@ class AimAdaptation:
     def feasible_aim(self, target: Rotation, feasible, halvings: int = 4) -> tuple[Rotation, float]:
         """The corrected aim, pulled back toward the target (halving the correction) until ``feasible(aim)``;
         returns the aim and the fraction of the correction kept (0: the target itself)."""
-        correction = self.correction(target)
-        for step in range(halvings + 1):
-            fraction = 0.5 ** step
-            aim = target * Rotation.from_rotvec(fraction * correction)
-            if feasible(aim):
-                return aim, fraction
-        return target, 0.0
+        return pulled_back(target, self.aim(target), feasible, halvings)
 
     def update(self, target: Rotation, wanted_aim: Rotation) -> None:
         """Move the correction at ``target`` toward ``log(T⁻¹ A*)`` (normalised LMS), weights clipped."""
@@ -174,50 +182,104 @@ class AimAdaptation:
                 "bound_deg": math.degrees(self.config.max_correction_rad)}
 
 
-#: The sensitivity's basis: coarser and wider than the aim correction's, since a secant comes only from a
-#: corrective saccade of at least ``min_step_rad``. Tuned value: chosen (with ``min_step_rad``) over widths
-#: 12°–global and minimum steps 0.25–0.5° on the secants of robot ``eye-sim perturb --seed 11``, not on the
-#: robots the README reports.
-SENSITIVITY_BASIS = AdaptationConfig(spacing_deg=20.0, width_deg=25.0)
+#: The scatter of one landing about the statics' rest, rad: the rest the motors reach after a saccade and the rest
+#: they reach from the held command alone differ by 0.09–0.14° (their friction; measured on ``eye-sim perturb
+#: --seed 1``). It sets how closely :meth:`MissPrior.explain` fits the trial's own landings.
+LANDING_NOISE_RAD = math.radians(0.1)
+#: How closely the first-order model explains a landing of an earlier trial, rad (:meth:`MissPrior.learn`): one
+#: ``z`` for the whole workspace leaves the linearisation's error at each aim. Tuned value: chosen over 0.3° and 1°
+#: on the forward statics of robots ``eye-sim perturb --seed 11, 12, 13``, not on the robots the README reports.
+LEARNT_LANDING_NOISE_RAD = math.radians(0.3)
 
 
-class LandingSensitivity:
-    """The robot's sensitivity of the landing to the aim, learnt from secants over the workspace (module doc).
+class MissPrior:
+    """The miss as the model's stated uncertainty explains it, fitted to the landings (module doc).
 
-    ``J(T) = Σ φₖ(T) Jₖ`` over the adaptation's gaze basis, each ``Jₖ`` starting at the model's ``I``. Each
-    secant ``(δ, ε)`` (:func:`aim_and_landing_steps`, a primary landing and its corrective's) moves the nearby
-    ``Jₖ`` by Broyden's rank-one update ``(ε − J δ) δᵀ / δᵀδ``, spread over the centres by the normalised
-    least-mean-squares rule as the aim correction is; steps below ``min_step_rad`` (within the spindles'
-    friction and the Goal Position register's resolution) are not learnt from, and the singular values of
-    each ``Jₖ`` stay within ``bounds``.
+    ``displacements(aim)``: ``M(A)ᵀ`` (P, 3), rad per standard deviation, at the model's equilibrium for ``aim``, or
+    None where the model has none (:meth:`from_models`). ``z`` starts from its prior ``N(0, I)``; the landings of
+    ended trials (:meth:`learn`) sharpen it, in information form (the Gaussian posterior of a linear model).
     """
 
-    def __init__(self, config: AdaptationConfig = SENSITIVITY_BASIS, bounds: tuple[float, float] = (0.5, 2.0),
-                 min_step_rad: float = math.radians(0.5)):
-        self.config, self.bounds, self.min_step_rad = config, bounds, min_step_rad
-        self.centres_rad = gaze_centres_rad(config)
-        self.jacobians = np.broadcast_to(np.eye(3), (len(self.centres_rad), 3, 3)).copy()
-        self.updates = 0
+    def __init__(self, displacements, noise_rad: float = LANDING_NOISE_RAD,
+                 learnt_noise_rad: float = LEARNT_LANDING_NOISE_RAD, iterations: int = 6,
+                 tolerance_rad: float = math.radians(0.005)):
+        if not (noise_rad > 0 and learnt_noise_rad > 0 and iterations >= 1 and tolerance_rad > 0):
+            raise ValueError(f"miss prior settings out of range: noise {noise_rad}, learnt noise {learnt_noise_rad}, "
+                             f"iterations {iterations}, tolerance {tolerance_rad}")
+        self.displacements, self.noise_rad, self.learnt_noise_rad = displacements, noise_rad, learnt_noise_rad
+        self.iterations, self.tolerance_rad = iterations, tolerance_rad
+        #: The posterior's information matrix (P, P) and information vector (P,), None until the first landing.
+        self.information: np.ndarray | None = None
+        self.evidence: np.ndarray | None = None
+        self.learnt = 0
 
-    def jacobian(self, target: Rotation) -> np.ndarray:
-        """``J(T)`` (3, 3)."""
-        return np.einsum("k,kij->ij", gaze_activation(self.centres_rad, self.config.width_deg, target), self.jacobians)
+    @classmethod
+    def from_models(cls, models, **settings) -> "MissPrior":
+        """On a :class:`~eye_controller.plant_models.PlantModels`: its equilibria, and its uncertainty screen (one
+        for its description where it screens nothing)."""
+        screen = models.screen if models.screen is not None else UncertaintyScreen(models.description)
 
-    def update(self, target: Rotation, aim_step: np.ndarray, landing_step: np.ndarray) -> None:
-        aim_step, landing_step = np.asarray(aim_step, dtype=float), np.asarray(landing_step, dtype=float)
-        size2 = float(aim_step @ aim_step)
-        if size2 < self.min_step_rad ** 2:
-            return
-        activation = gaze_activation(self.centres_rad, self.config.width_deg, target)
-        residual = landing_step - self.jacobian(target) @ aim_step
-        gain = self.config.rate * activation / float(activation @ activation)
-        self.jacobians += gain[:, None, None] * np.outer(residual, aim_step)[None] / size2
-        u, singular, vt = np.linalg.svd(self.jacobians)
-        self.jacobians = u @ (np.clip(singular, *self.bounds)[..., None] * vt)
-        self.updates += 1
+        def displacements(aim: Rotation):
+            equilibrium = models.equilibrium(aim)
+            if not equilibrium.feasible:
+                return None
+            return screen.displacements(equilibrium.rotation.as_matrix(), equilibrium.spindle_rad,
+                                        equilibrium.tensions_n)
+        return cls(displacements, **settings)
+
+    def _stacked(self, landings) -> tuple[np.ndarray, np.ndarray]:
+        """``M`` (3N, P) and the misses ``m = log(A⁻¹ L)`` (3N,) of ``landings`` [(aim, landed)]."""
+        stacked = np.concatenate([self.displacements(aim).T for aim, _ in landings])
+        misses = np.concatenate([(aim.inv() * landed).as_rotvec() for aim, landed in landings])
+        if self.information is None:
+            self.information, self.evidence = np.eye(stacked.shape[1]), np.zeros(stacked.shape[1])
+        return stacked, misses
+
+    def explain(self, landings) -> np.ndarray:
+        """The most probable deviations ``z`` (P,), in standard deviations, given ``landings`` [(aim, landed)] (each
+        within ``noise_rad``) and the learnt ones; with none learnt, ``Mᵀ (M Mᵀ + σ² I)⁻¹ m``."""
+        stacked, misses = self._stacked(landings)
+        weight = self.noise_rad ** -2
+        return np.linalg.solve(self.information + weight * stacked.T @ stacked,
+                               self.evidence + weight * stacked.T @ misses)
+
+    def learn(self, landings) -> None:
+        """Add an ended trial's ``landings`` [(aim, landed)] to the posterior, each within ``learnt_noise_rad``."""
+        stacked, misses = self._stacked(landings)
+        weight = self.learnt_noise_rad ** -2
+        self.information += weight * stacked.T @ stacked
+        self.evidence += weight * stacked.T @ misses
+        self.learnt += len(landings)
 
     def summary(self) -> dict:
-        singular = np.linalg.svd(self.jacobians, compute_uv=False)
-        return {"method": "Broyden secant updates of the landing Jacobian over the gaze basis",
-                "updates": self.updates, "singular_value_range": [float(singular.min()), float(singular.max())],
-                "bounds": list(self.bounds)}
+        deviations = (np.zeros(0) if self.information is None
+                      else np.linalg.solve(self.information, self.evidence))
+        return {"method": "first-order miss over the model's stated uncertainty (uncertainty screen), Gaussian "
+                          "posterior of its deviations from the landings",
+                "landings_learnt": self.learnt, "deviations": len(deviations),
+                "largest_deviation_sigma": float(np.max(np.abs(deviations))) if len(deviations) else 0.0}
+
+    def aim(self, target: Rotation, landings) -> Rotation:
+        """The aim that lands on ``target`` as ``landings`` [(aim, landed)] explain the robot: the root of
+        ``g(A) = log(T⁻¹ A exp(M(A) z))`` by Broyden's method from the last aim with ``J = I`` (its first step is
+        ``T L⁻¹ A``), to ``tolerance_rad`` or ``iterations`` steps, or the first iterate where the model has no
+        equilibrium."""
+        deviations = self.explain(landings)
+
+        def residual(aim, moved):
+            return (target.inv() * aim * Rotation.from_rotvec(deviations @ moved)).as_rotvec()
+
+        aim = landings[-1][0]
+        wrong, jacobian = residual(aim, self.displacements(aim)), np.eye(3)
+        for _ in range(self.iterations):
+            step = -np.linalg.solve(jacobian, wrong)
+            aim = aim * Rotation.from_rotvec(step)
+            moved = self.displacements(aim)
+            if moved is None:
+                break
+            following = residual(aim, moved)
+            if np.linalg.norm(following) < self.tolerance_rad:
+                break
+            jacobian += np.outer(following - wrong - jacobian @ step, step) / float(step @ step)
+            wrong = following
+        return aim

@@ -75,16 +75,26 @@ class UncertaintyScreen:
                           for label, moved in one_sigma_perturbations(overlay)
                           if label.split(".")[-1].split("[")[0] in STATICS_QUANTITIES]
 
+    def displacements(self, rotation: np.ndarray, spindle_rad: np.ndarray, tensions_n: np.ndarray) -> np.ndarray:
+        """The rest's displacement ``δη = K⁻¹ δτ`` (rad, body frame) for each quantity moved by one standard
+        deviation, the model's spindles held (module doc): (P, 3)."""
+        return self._moved(rotation, spindle_rad, stiffness(self.model, rotation, tensions_n))[0]
+
+    def _moved(self, rotation, spindle_rad, rest_stiffness):
+        moved, tensions = [], []
+        for model in self.perturbed:
+            torque, tension = model.cable_torque(rotation, spindle_rad)
+            moved.append(np.linalg.solve(rest_stiffness, torque + model.passive_torque(rotation, np.zeros(3))))
+            tensions.append(tension)
+        return np.array(moved), tensions
+
     def spread(self, rotation: np.ndarray, spindle_rad: np.ndarray, tensions_n: np.ndarray) -> Spread:
         """At the model's rest ``rotation`` (3, 3) with spindles ``spindle_rad`` and ``tensions_n`` (module doc)."""
         _, _, (d_t_d_eta, _) = torque_jacobians(self.model, rotation, tensions_n)
         rest_stiffness = stiffness(self.model, rotation, tensions_n)
         smallest = float(np.linalg.eigvalsh(rest_stiffness)[0])
         d_tensions, d_smallest = [], []
-        for model in self.perturbed:
-            torque, tension = model.cable_torque(rotation, spindle_rad)
-            torque = torque + model.passive_torque(rotation, np.zeros(3))
-            moved = np.linalg.solve(rest_stiffness, torque)
+        for model, moved, tension in zip(self.perturbed, *self._moved(rotation, spindle_rad, rest_stiffness)):
             d_tensions.append(tension - tensions_n + d_t_d_eta @ moved)
             there = rotation @ so3.exp(moved)
             moved_stiffness = stiffness(model, there, model.tensions(there, spindle_rad))

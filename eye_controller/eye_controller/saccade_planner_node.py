@@ -44,12 +44,14 @@ target gives up a trial still waiting for its landing. Each landing gets its own
 Status values (``eye/planner/status``): every plan has ``saccade`` (``primary`` or ``corrective``),
 ``trial`` (the count of primary targets), ``aim_correction_deg`` (the angle from the target to the
 aim planned to: the adaptation's on a primary, the correction's on a corrective saccade),
-``adaptation_kept_fraction``, ``landing_check_s`` (the stamp at which the landing is taken, s;
+``adaptation_kept_fraction`` (on a corrective saccade: the fraction of its step the model holds),
+``landing_check_s`` (the stamp at which the landing is taken, s;
 "nan" when no landing is awaited) and ``model``. A **landing** status (``saccade`` ``landing``,
 level OK, WARN for a fault, an eye that still moved or motors another node has commanded since) has ``trial``, ``after`` (the saccade it
 follows), ``miss_deg``, ``primary_miss_deg``, ``settled``, ``decision`` (one of
 :data:`eye_controller.trial_loop.DECISIONS`), ``correction_enabled``, ``adaptation_enabled``,
-``adaptation_updated``, ``adaptation_updates``, ``adaptation_max_correction_deg``, ``stamp_s`` and
+``adaptation_updated``, ``adaptation_updates``, ``adaptation_max_correction_deg``,
+``miss_prior_landings_learnt``, ``stamp_s`` and
 ``landing_topic``.
 
 **Lockstep** (``lockstep: true``, the sim profile): a target's ``header.stamp`` is the simulated
@@ -86,7 +88,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from eye_controller.blas import limit_to_one_thread
-from eye_controller.closed_loop import CORRECTION_THRESHOLD_RAD, PLAUSIBLE_MISS_RAD
+from eye_controller.closed_loop import CORRECTION_THRESHOLD_RAD, PLAUSIBLE_MISS_RAD, MissPrior
 from eye_controller.execution import SETTLE_S
 from eye_controller.optimal_control import CostWeights
 from eye_controller.planner import PlannerConfig, SaccadePlan, SaccadePlanner, UnsafeTrajectory
@@ -145,7 +147,7 @@ class SaccadePlannerNode(Node):
         self._plant = PlantModels(self._description, equilibrium_margin_n=self._param("equilibrium_margin_n"),
                                   uncertainty_z=self._param("uncertainty_z"))
         self._planner = self._make_planner()
-        self._loop = TrialLoop(lambda aim: self._plant.equilibrium(aim).feasible,
+        self._loop = TrialLoop(lambda aim: self._plant.equilibrium(aim).feasible, MissPrior.from_models(self._plant),
                                LoopSettings(**{field: self._param(name) for name, field in _LOOP_PARAMETERS.items()}))
         self._landing_topic = self._param("landing_topic")
         #: (stamp ns, checked quaternion) of the landing topic's latest samples.
@@ -509,6 +511,7 @@ class SaccadePlannerNode(Node):
                   "adaptation_updated": str(landing.adaptation_updated).lower(),
                   "adaptation_updates": adaptation["updates"],
                   "adaptation_max_correction_deg": f"{adaptation['max_correction_deg']:.4f}",
+                  "miss_prior_landings_learnt": self._loop.prior.learnt,
                   "stamp_s": f"{1e-9 * stamp_ns:.9f}", "landing_topic": self._landing_topic, "model": self._model_name}
         level = WARN if landing.decision in ("fault", "unsettled", "not_held") else OK
         if level == WARN:

@@ -14,14 +14,14 @@ holds what it decides, on the mechanisms of :mod:`eye_controller.closed_loop`:
    :data:`SETTLED_WINDOW_S`), and whether the motors still held the saccade's last command (within
    :data:`HELD_TOLERANCE_RAD`: else another node has commanded them since). After the primary: if the miss exceeds the threshold (and is
    plausible, :func:`~eye_controller.closed_loop.plausible`) and correction is on, one
-   **corrective** saccade to :func:`~eye_controller.closed_loop.corrected_aim` through the learnt
-   landing sensitivity (:class:`~eye_controller.closed_loop.LandingSensitivity`; ``T L⁻¹ A`` where
-   that aim has no no-slack equilibrium), from the aim the motors hold. After a corrective saccade the
-   trial ends: at most one per trial; its landing and the primary's are a secant the sensitivity
-   learns from. The same rules as ``eye-plan batch --correct --adapt``.
+   **corrective** saccade to :func:`~eye_controller.closed_loop.corrective_aim`: the aim the landing
+   explains through the model's uncertainty (:class:`~eye_controller.closed_loop.MissPrior`), or part
+   of the way there where the model cannot hold it, from the aim the motors hold. After a corrective
+   saccade the trial ends: at most one per trial. The same rules as ``eye-plan batch --correct --adapt``.
 3. When a trial ends (its last landing, or a corrective saccade that could not be planned,
-   :meth:`TrialLoop.corrective_refused`), adaptation, when on, learns from its last landing:
-   the network moves toward the corrected aim of the last saccade (normalised LMS). A landing that was
+   :meth:`TrialLoop.corrective_refused`), adaptation, when on, learns from its landings: the network
+   moves toward the aim that the trial's landings explain (normalised LMS), and they join the miss
+   prior's posterior (:meth:`~eye_controller.closed_loop.MissPrior.learn`). A landing that was
    not still or not held, or a miss beyond the plausible (a fault: a slack cable, an eye that escaped), is
    neither corrected nor learnt from.
 
@@ -36,8 +36,8 @@ from dataclasses import dataclass, replace
 
 from scipy.spatial.transform import Rotation
 
-from eye_controller.closed_loop import (CORRECTION_THRESHOLD_RAD, PLAUSIBLE_MISS_RAD, AimAdaptation,
-                                       LandingSensitivity, aim_and_landing_steps, corrected_aim, miss_rad, plausible)
+from eye_controller.closed_loop import (CORRECTION_THRESHOLD_RAD, PLAUSIBLE_MISS_RAD, AimAdaptation, MissPrior,
+                                       corrective_aim, miss_rad, plausible)
 from eye_controller.execution import SETTLE_S
 
 #: The eye counts as still at its landing when it turned less than this over :data:`SETTLED_WINDOW_S`, rad: 5 °/s,
@@ -90,7 +90,8 @@ class Aim:
     aim: Rotation
     #: The angle between aim and target, rad: the adaptation's (primary) or the correction's (corrective).
     correction_rad: float
-    #: Primary with adaptation: the fraction of the learnt correction kept where the model holds it (1: all).
+    #: The fraction of the learnt correction (primary, with adaptation) or of the corrective step kept where the
+    #: model holds it (1: all).
     kept_fraction: float = 1.0
 
 
@@ -118,25 +119,25 @@ def still(earlier: Rotation, landed: Rotation) -> bool:
 class TrialLoop:
     """The closed loop's trial bookkeeping (module doc).
 
-    ``feasible(aim)``: whether the planner's model holds ``aim`` with every cable taut.
+    ``feasible(aim)``: whether the planner's model holds ``aim`` with every cable taut; ``prior``: the miss its
+    uncertainty explains (:meth:`MissPrior.from_models` on the planner's models).
     """
 
-    def __init__(self, feasible: Callable[[Rotation], bool], settings: LoopSettings = LoopSettings(),
+    def __init__(self, feasible: Callable[[Rotation], bool], prior: MissPrior, settings: LoopSettings = LoopSettings(),
                  adaptation: AimAdaptation | None = None):
         self.feasible = feasible
+        self.prior = prior
         self.settings = settings
         self.adaptation = adaptation if adaptation is not None else AimAdaptation()
-        self.sensitivity = LandingSensitivity()
         self.trials = 0
         self.counts = {"corrective_saccades": 0, "corrective_refusals": 0, "landings": 0, "faults": 0,
                        "unsettled": 0, "not_held": 0, "superseded": 0}
-        #: The saccade in flight whose landing the trial waits for; the primary's miss, rad; the last
-        #: landing (its aim and orientation), which a refused corrective saccade leaves the trial on.
+        #: The saccade in flight whose landing the trial waits for; the primary's miss, rad; the trial's sound
+        #: landings (aim, orientation), which adaptation learns from when the trial ends.
         self._awaiting: Aim | None = None
         self._primary_miss_rad = math.nan
-        self._last_landing: tuple[Aim, Rotation] | None = None
-        #: The trial's primary aim and landing, the first end of the sensitivity's secant.
-        self._primary_landing: tuple[Rotation, Rotation] | None = None
+        self._landings: list[tuple[Rotation, Rotation]] = []
+        self._target: Rotation | None = None
 
     def configure(self, **changes) -> None:
         """Change :class:`LoopSettings` fields (checked); effective from the next decision."""
@@ -173,11 +174,11 @@ class TrialLoop:
         self._awaiting = None
         self.counts["landings"] += 1
         miss = miss_rad(aim.target, landed)
-        self._last_landing = (aim, landed)
-        if aim.saccade == "primary":
-            self._primary_miss_rad = miss
-            self._primary_landing = (aim.aim, landed)
         sound = settled and held and plausible(aim.target, landed)
+        if aim.saccade == "primary":
+            self._primary_miss_rad, self._landings, self._target = miss, [], aim.target
+        if sound:
+            self._landings.append((aim.aim, landed))
         if not held:
             decision = "not_held"
             self.counts["not_held"] += 1
@@ -189,33 +190,30 @@ class TrialLoop:
             self.counts["faults"] += 1
         elif aim.saccade == "corrective":
             decision = "final"
-            self.sensitivity.update(aim.target, *aim_and_landing_steps(*self._primary_landing, aim.aim, landed))
         elif miss <= self.settings.threshold_rad:
             decision = "within_threshold"
         elif not self.settings.correct:
             decision = "correction_off"
         else:
-            second = corrected_aim(aim.target, aim.aim, landed, self.sensitivity.jacobian(aim.target))
-            if not self.feasible(second):
-                second = corrected_aim(aim.target, aim.aim, landed)
-            decision = "corrective" if self.feasible(second) else "outside_workspace"
+            second, kept = corrective_aim(aim.target, aim.aim, landed, self.prior, self.feasible)
+            decision = "corrective" if kept > 0.0 else "outside_workspace"
             if decision == "corrective":
-                corrective = Aim(aim.trial, "corrective", aim.target, second, miss_rad(aim.target, second))
+                corrective = Aim(aim.trial, "corrective", aim.target, second, miss_rad(aim.target, second), kept)
                 return Landing(aim.trial, aim.saccade, miss, self._primary_miss_rad, settled, decision, corrective,
                                False)
             self.counts["corrective_refusals"] += 1
-        updated = sound and self._learn(aim, landed)
+        updated = sound and self._learn()
         return Landing(aim.trial, aim.saccade, miss, self._primary_miss_rad, settled, decision, None, updated)
 
     def corrective_refused(self) -> bool:
         """The corrective saccade of the last landing could not be planned: the trial ends on that
         landing, which adaptation learns from; returns whether it did."""
         self.counts["corrective_refusals"] += 1
-        return self._learn(*self._last_landing)
+        return self._learn()
 
-    def _learn(self, aim: Aim, landed: Rotation) -> bool:
-        if not self.settings.adapt:
+    def _learn(self) -> bool:
+        if not (self.settings.adapt and self._landings):
             return False
-        self.adaptation.update(aim.target, corrected_aim(aim.target, aim.aim, landed,
-                                                         self.sensitivity.jacobian(aim.target)))
+        self.adaptation.update(self._target, self.prior.aim(self._target, self._landings))
+        self.prior.learn(self._landings)
         return True

@@ -117,44 +117,76 @@ def test_a_calibrated_model_without_uncertainty_has_no_spread_and_an_uncertain_o
     assert PlantModels(description).equilibrium(orientation_from_angles(np.radians(20.0), np.radians(-20.0))).feasible
 
 
-def test_with_the_robots_sensitivity_the_corrected_aim_lands_where_the_constant_miss_model_does_not():
-    """A robot whose landing moves by S times the aim step (S ≠ I, as a stiffer or softer robot's does)."""
-    from eye_controller.closed_loop import aim_and_landing_steps
+def test_where_the_miss_varies_with_the_aim_the_prior_lands_where_the_constant_miss_model_does_not():
+    """A robot whose miss is ``M(A) z`` with ``M`` varying over the aim (``J = I + ∂(M z)/∂A ≠ I``, up to 1.5 along
+    one axis): from one landing, the aim the prior solves for lands on the target, ``T L⁻¹ A`` does not."""
+    from eye_controller.closed_loop import MissPrior
 
+    truth = np.array([0.8, -1.2, 0.6])                              # standard deviations
+
+    def displacements(aim):                                         # (P, 3), rad per standard deviation
+        h, v, _ = aim.as_euler("ZYX")
+        return np.radians([[1.0 + 25.0 * h, 0.1, 0.0], [0.0, 1.0 + 12.0 * v, 0.2], [0.3, 0.0, 1.0 + 30.0 * h]]).T
+
+    def robot(aim):
+        return aim * Rotation.from_rotvec(truth @ displacements(aim))
+
+    prior = MissPrior(displacements, noise_rad=1e-9)                 # noiseless landings: z exactly
     rng = np.random.default_rng(2)
-    sensitivity = np.array([[1.0, 0.0, 0.1], [0.0, 1.1, 0.0], [0.0, 0.05, 1.4]])
-    for target in _random_targets(rng, 5):
-        aim = target * Rotation.from_rotvec(rng.normal(0.0, 0.005, 3))
-        landed = aim * Rotation.from_rotvec(np.radians([0.3, -1.0, 1.5]))
-
-        def robot(new_aim):                                   # linear in the aim step, in the aim's body frame
-            step = sensitivity @ (aim.inv() * new_aim).as_rotvec()
-            return aim * Rotation.from_rotvec(step) * aim.inv() * landed
-
-        assert corrected_aim(target, aim, landed, np.eye(3)).approx_equal(corrected_aim(target, aim, landed), 1e-12)
-        plain = miss_rad(target, robot(corrected_aim(target, aim, landed)))
-        exact = miss_rad(target, robot(corrected_aim(target, aim, landed, sensitivity)))
-        assert math.degrees(plain) > 0.2 and math.degrees(exact) < 0.02
-        step, landing_step = aim_and_landing_steps(aim, landed, corrected_aim(target, aim, landed),
-                                                   robot(corrected_aim(target, aim, landed)))
-        np.testing.assert_allclose(landing_step, sensitivity @ step, atol=1e-4)
+    for target in _random_targets(rng, 5, spread_deg=10.0):
+        landed = robot(target)
+        assert math.degrees(miss_rad(target, landed)) > 0.5
+        plain = miss_rad(target, robot(corrected_aim(target, target, landed)))
+        fitted = miss_rad(target, robot(prior.aim(target, [(target, landed)])))
+        assert math.degrees(plain) > 0.1 and math.degrees(fitted) < 0.02
+        # Two landings (a trial's primary and corrective) explain it as well.
+        assert math.degrees(miss_rad(target, robot(prior.aim(target, [(target, landed), (landed, robot(landed))])))) < 0.02
 
 
-def test_the_landing_sensitivity_learns_a_robots_jacobian_from_secants_and_stays_bounded():
-    from eye_controller.closed_loop import LandingSensitivity
+def test_on_a_perturbed_robot_the_prior_explains_the_miss_better_than_a_constant_one(description):
+    """The exact forward statics of the robot ``eye-sim perturb --seed 12`` (the issue's default magnitudes) holding
+    the model's spindles, trial after trial: the aim that a landing and the trials before explain through the
+    uncertainty screen lands closer than ``T L⁻¹ A``."""
+    from eye_controller.closed_loop import MissPrior
+    from eye_plant_sim.robot import perturbed_robot
 
-    rng = np.random.default_rng(3)
-    truth = np.array([[1.0, 0.0, 0.1], [0.0, 1.1, 0.0], [0.0, 0.05, 1.4]])
-    learnt = LandingSensitivity()
-    target = orientation_from_angles(*np.radians([5.0, -10.0, 0.0]))
-    np.testing.assert_array_equal(learnt.jacobian(target), np.eye(3))     # the model's: a constant miss
-    for _ in range(30):
-        step = rng.normal(0.0, math.radians(1.0), 3)
-        learnt.update(target, step, truth @ step)
-    np.testing.assert_allclose(learnt.jacobian(target), truth, atol=0.02)
-    learnt.update(target, np.full(3, 1e-4), np.full(3, 1.0))                # below the smallest step: ignored
-    assert learnt.updates == 30
-    for _ in range(10):                                                     # an absurd secant: bounded
-        learnt.update(target, np.radians([1.0, 0.0, 0.0]), np.radians([40.0, 0.0, 0.0]))
-    singular = np.linalg.svd(learnt.jacobians, compute_uv=False)
-    assert singular.max() <= learnt.bounds[1] + 1e-9 and singular.min() >= learnt.bounds[0] - 1e-9
+    models = PlantModels(description)
+    prior = MissPrior.from_models(models)
+    robot = EyeModel.from_description(apply_calibration(description, perturbed_robot(12, description=description)[0]))
+
+    def landing(aim):                                   # None where the robot has no taut, stable rest there
+        equilibrium = models.equilibrium(aim)
+        if not equilibrium.feasible:
+            return None
+        rest, converged = rest_orientation(robot, equilibrium.spindle_rad[None], equilibrium.rotation.as_matrix()[None])
+        return Rotation.from_matrix(rest[0]) if converged[0] else None
+
+    rng = np.random.default_rng(4)
+    primary, plain, fitted = [], [], []
+    for target in _random_targets(rng, 12, spread_deg=20.0):
+        landed = landing(target)
+        if landed is None:
+            continue
+        aim = prior.aim(target, [(target, landed)])
+        corrected = landing(aim)
+        primary.append(math.degrees(miss_rad(target, landed)))
+        plain.append(math.degrees(miss_rad(target, landing(corrected_aim(target, target, landed)))))
+        fitted.append(math.degrees(miss_rad(target, corrected)))
+        prior.learn([(target, landed), (aim, corrected)])
+    assert len(primary) >= 8 and np.median(primary) > 0.5 and prior.learnt == 2 * len(primary)
+    # The constant miss leaves some beyond the acceptance's 0.3° (measured: 2 of 11, up to 1.8°), the prior none.
+    assert max(plain) > 0.3 and max(fitted) < 0.3 and np.mean(fitted) < 0.5 * np.mean(plain)
+
+
+def test_a_corrective_aim_the_model_cannot_hold_is_pulled_back_part_of_the_way():
+    from eye_controller.closed_loop import MissPrior, corrective_aim
+
+    aim = orientation_from_angles(*np.radians([10.0, 0.0, 0.0]))
+    landed = aim * Rotation.from_rotvec(np.radians([0.0, 0.0, 2.0]))
+    prior = MissPrior(lambda a: np.radians(np.eye(3)), noise_rad=1e-9)  # a constant miss, noiseless landings
+    full, kept = corrective_aim(aim, aim, landed, prior, lambda a: True)
+    assert kept == 1.0 and math.degrees(miss_rad(full, corrected_aim(aim, aim, landed))) < 1e-6
+    near = lambda a: miss_rad(aim, a) < math.radians(1.2)                # holds only 1.2° around the primary aim
+    partial, kept = corrective_aim(aim, aim, landed, prior, near)
+    assert kept == 0.5 and math.degrees(miss_rad(aim, partial)) == pytest.approx(1.0, abs=1e-6)
+    assert corrective_aim(aim, aim, landed, prior, lambda a: False)[1] == 0.0

@@ -11,6 +11,7 @@ import pytest
 
 from scipy.spatial.transform import Rotation
 
+from eye_controller.closed_loop import MissPrior, miss_rad
 from eye_controller.plant_models import PlantModels
 from eye_controller.targets import TorsionRule
 from eye_description.description import load_description
@@ -184,7 +185,12 @@ def test_planner_node_plans_refuses_and_keeps_running(ros_run, probe, wait_for):
                      "the corrective saccade's status")
             corrective = next(values(s) for s in probe.statuses if values(s).get("saccade") == "corrective")
             assert corrective["accepted"] == "true" and corrective["trial"] == plan["trial"]
-            assert float(corrective["aim_correction_deg"]) == pytest.approx(1.0, abs=0.01)
+            # The aim that the landing explains through the nominal model's uncertainty (closed_loop.MissPrior):
+            # past the target against the 1° miss, by less than 1° where the model expects the robot to overshoot.
+            expected = MissPrior.from_models(PlantModels(load_description())).aim(target, [(target, landed)])
+            assert 0.5 < math.degrees(miss_rad(target, expected)) < 1.5
+            assert float(corrective["aim_correction_deg"]) == pytest.approx(math.degrees(miss_rad(target, expected)),
+                                                                            abs=0.01)
         else:
             assert landing["decision"] == "correction_off" and landing["adaptation_updated"] == "true"
             assert int(landing["adaptation_updates"]) == 1

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from eye_controller.closed_loop import PLAUSIBLE_MISS_RAD
+from eye_controller.closed_loop import PLAUSIBLE_MISS_RAD, MissPrior
 from eye_controller.execution import SETTLE_S, NonlinearPlant, PlantBatch
 from eye_controller.planner import SaccadePlanner
 from eye_controller.plant_models import PlantModels
@@ -33,6 +33,10 @@ def setup():
     rule = TorsionRule()
     target = rule.target(direction_from_angles(*np.radians(TARGET_GAZE_DEG)))
     return planner, NonlinearPlant(apply_calibration(nominal, robot)), NonlinearPlant(nominal), rule, target
+
+
+def _loop(planner, settings=LoopSettings()):
+    return TrialLoop(lambda aim: planner.plant.equilibrium(aim).feasible, MissPrior.from_models(planner.plant), settings)
 
 
 def _run(planner, plant, batch, plan):
@@ -66,7 +70,7 @@ def _trial(planner, plant, loop, target, start):
 
 def test_a_miss_beyond_the_threshold_gets_one_corrective_saccade_that_lands_closer_and_is_learnt(setup):
     planner, robot, _, rule, target = setup
-    loop = TrialLoop(lambda aim: planner.plant.equilibrium(aim).feasible)
+    loop = _loop(planner)
     minimum = float(np.min(planner.limits.tension_min_n))
     aim, (primary, corrective), low = _trial(planner, robot, loop, target, rule.primary_orientation)
     assert aim.correction_rad == 0.0                              # nothing learnt yet: aimed at the target
@@ -76,7 +80,7 @@ def test_a_miss_beyond_the_threshold_gets_one_corrective_saccade_that_lands_clos
     assert low > minimum                                          # no cable went slack on the way
     assert corrective.adaptation_updated and loop.adaptation.updates == 1
     assert loop.counts["corrective_saccades"] == 1
-    assert loop.sensitivity.updates == 1                          # the primary and corrective landings: one secant
+    assert primary.corrective.kept_fraction == 1.0                # the model holds the whole corrective step
 
     # The next trial to the same target aims where the first landing taught, and its primary lands closer.
     aim, (primary_2, *_), _ = _trial(planner, robot, loop, target, rule.primary_orientation)
@@ -86,7 +90,7 @@ def test_a_miss_beyond_the_threshold_gets_one_corrective_saccade_that_lands_clos
 
 def test_correction_and_adaptation_switched_off_leave_the_miss(setup):
     planner, robot, _, rule, target = setup
-    loop = TrialLoop(lambda aim: planner.plant.equilibrium(aim).feasible, LoopSettings(correct=False, adapt=False))
+    loop = _loop(planner, LoopSettings(correct=False, adapt=False))
     _, landings, _ = _trial(planner, robot, loop, target, rule.primary_orientation)
     assert len(landings) == 1 and landings[0].decision == "correction_off" and landings[0].corrective is None
     assert landings[0].miss_rad > loop.settings.threshold_rad
@@ -97,7 +101,7 @@ def test_correction_and_adaptation_switched_off_leave_the_miss(setup):
 
 def test_on_its_own_model_the_eye_lands_within_the_threshold(setup):
     planner, _, nominal, rule, target = setup
-    loop = TrialLoop(lambda aim: planner.plant.equilibrium(aim).feasible)
+    loop = _loop(planner)
     _, landings, _ = _trial(planner, nominal, loop, target, rule.primary_orientation)
     assert len(landings) == 1 and landings[0].decision == "within_threshold"
     assert landings[0].adaptation_updated                         # a small miss still teaches
@@ -105,7 +109,7 @@ def test_on_its_own_model_the_eye_lands_within_the_threshold(setup):
 
 def test_faults_and_moving_eyes_are_neither_corrected_nor_learnt_from(setup):
     planner, _, _, _, target = setup
-    loop = TrialLoop(lambda aim: planner.plant.equilibrium(aim).feasible)
+    loop = _loop(planner)
     small = target * Rotation.from_rotvec([0.0, 0.02, 0.0])
     cases = ((target * Rotation.from_rotvec([0.0, 1.5 * PLAUSIBLE_MISS_RAD, 0.0]), True, True, "fault"),
              (small, False, True, "unsettled"), (small, True, False, "not_held"))
