@@ -130,8 +130,8 @@ class TrialLoop:
         self.settings = settings
         self.adaptation = adaptation if adaptation is not None else AimAdaptation()
         self.trials = 0
-        self.counts = {"corrective_saccades": 0, "corrective_refusals": 0, "landings": 0, "faults": 0,
-                       "unsettled": 0, "not_held": 0, "superseded": 0}
+        self.counts = {"corrective_saccades": 0, "partial_correctives": 0, "corrective_refusals": 0, "landings": 0,
+                       "faults": 0, "unsettled": 0, "not_held": 0, "superseded": 0}
         #: The saccade in flight whose landing the trial waits for; the primary's miss, rad; the trial's sound
         #: landings (aim, orientation), which adaptation learns from when the trial ends.
         self._awaiting: Aim | None = None
@@ -164,6 +164,7 @@ class TrialLoop:
         self._awaiting = aim
         if aim.saccade == "corrective":
             self.counts["corrective_saccades"] += 1
+            self.counts["partial_correctives"] += aim.kept_fraction < 1.0
 
     def landed(self, landed: Rotation, settled: bool, held: bool = True) -> Landing:
         """The awaited saccade's landing at ``landed`` (module doc, 2.–3.); ``held``: the motors still held its

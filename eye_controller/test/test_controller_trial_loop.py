@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from eye_controller.closed_loop import PLAUSIBLE_MISS_RAD, MissPrior
+from eye_controller.closed_loop import PLAUSIBLE_MISS_RAD, MissPrior, miss_rad
 from eye_controller.execution import SETTLE_S, NonlinearPlant, PlantBatch
 from eye_controller.planner import SaccadePlanner
 from eye_controller.plant_models import PlantModels
@@ -123,3 +123,22 @@ def test_faults_and_moving_eyes_are_neither_corrected_nor_learnt_from(setup):
         loop.landed(target, True)                                 # no saccade awaits a landing
     with pytest.raises(ValueError):
         loop.configure(threshold_rad=-math.radians(0.1))
+
+
+def test_a_corrective_aim_the_model_cannot_hold_goes_part_of_the_way(setup):
+    planner, _, _, _, target = setup
+    primary = planner.plant.equilibrium(target)
+    assert primary.feasible
+    near = lambda aim: miss_rad(target, aim) < math.radians(0.8) and planner.plant.equilibrium(aim).feasible
+    loop = TrialLoop(near, MissPrior.from_models(planner.plant), LoopSettings(adapt=False))
+    loop.planned(loop.primary_aim(target))
+    landing = loop.landed(target * Rotation.from_rotvec(np.radians([0.0, 1.0, 0.0])), True)
+    assert landing.decision == "corrective" and 0.0 < landing.corrective.kept_fraction < 1.0
+    assert miss_rad(target, landing.corrective.aim) < math.radians(0.8)
+    loop.planned(landing.corrective)
+    assert loop.counts["partial_correctives"] == 1
+    assert loop.landed(target, True).decision == "final"
+    loop.feasible = lambda aim: False                            # no fraction of the step is held: refused
+    loop.planned(loop.primary_aim(target))
+    assert loop.landed(target * Rotation.from_rotvec(np.radians([0.0, 1.0, 0.0])), True).decision == "outside_workspace"
+    assert loop.counts["corrective_refusals"] == 1
