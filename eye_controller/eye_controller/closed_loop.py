@@ -32,7 +32,7 @@ orientation is more than ``threshold_rad`` (default 0.3°) from the target (and 
 is planned from where the model believes the eye is (the aim it just reached: the held commands
 are that aim's equilibrium) to the corrected aim, as humans make a corrective saccade after an
 undershoot. Where the model cannot hold the corrected aim without slack, the corrective saccade goes
-part of the way (:func:`pulled_back`: the aim step halved until the model holds it).
+part of the way (:func:`pulled_back`: the longest part of the aim step that the model holds).
 
 **Adaptation** (:class:`AimAdaptation`). A smooth, bounded correction of the aim over the
 workspace, learnt from every trial: a normalised Gaussian radial-basis-function network over
@@ -73,16 +73,20 @@ def corrected_aim(target: Rotation, aim: Rotation, landed: Rotation) -> Rotation
     return target * landed.inv() * aim
 
 
-def pulled_back(origin: Rotation, aim: Rotation, feasible, halvings: int = 4) -> tuple[Rotation, float]:
-    """``aim``, or the step from ``origin`` toward it halved until ``feasible(aim)``; returns the aim and the
-    fraction of the step kept (0: ``origin`` itself)."""
+def pulled_back(origin: Rotation, aim: Rotation, feasible, bisections: int = 4) -> tuple[Rotation, float]:
+    """``aim``, or the longest part of the step from ``origin`` toward it that is ``feasible``, found by bisection to
+    ``2^-bisections`` of the step; returns the aim and the fraction of the step kept (0: ``origin`` itself)."""
     step = (origin.inv() * aim).as_rotvec()
-    for count in range(halvings + 1):
-        fraction = 0.5 ** count
-        candidate = origin * Rotation.from_rotvec(fraction * step)
-        if feasible(candidate):
-            return candidate, fraction
-    return origin, 0.0
+    if feasible(aim):
+        return aim, 1.0
+    held, refused = 0.0, 1.0
+    for _ in range(bisections):
+        fraction = 0.5 * (held + refused)
+        if feasible(origin * Rotation.from_rotvec(fraction * step)):
+            held = fraction
+        else:
+            refused = fraction
+    return origin * Rotation.from_rotvec(held * step), held
 
 
 def corrective_aim(target: Rotation, aim: Rotation, landed: Rotation, prior: "MissPrior",
@@ -159,10 +163,10 @@ class AimAdaptation:
     def aim(self, target: Rotation) -> Rotation:
         return target * Rotation.from_rotvec(self.correction(target))
 
-    def feasible_aim(self, target: Rotation, feasible, halvings: int = 4) -> tuple[Rotation, float]:
-        """The corrected aim, pulled back toward the target (halving the correction) until ``feasible(aim)``;
+    def feasible_aim(self, target: Rotation, feasible, bisections: int = 4) -> tuple[Rotation, float]:
+        """The corrected aim, pulled back toward the target until ``feasible(aim)`` (:func:`pulled_back`);
         returns the aim and the fraction of the correction kept (0: the target itself)."""
-        return pulled_back(target, self.aim(target), feasible, halvings)
+        return pulled_back(target, self.aim(target), feasible, bisections)
 
     def update(self, target: Rotation, wanted_aim: Rotation) -> None:
         """Move the correction at ``target`` toward ``log(T⁻¹ A*)`` (normalised LMS), weights clipped."""

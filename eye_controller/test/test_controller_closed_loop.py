@@ -188,5 +188,5 @@ def test_a_corrective_aim_the_model_cannot_hold_is_pulled_back_part_of_the_way()
     assert kept == 1.0 and math.degrees(miss_rad(full, corrected_aim(aim, aim, landed))) < 1e-6
     near = lambda a: miss_rad(aim, a) < math.radians(1.2)                # holds only 1.2° around the primary aim
     partial, kept = corrective_aim(aim, aim, landed, prior, near)
-    assert kept == 0.5 and math.degrees(miss_rad(aim, partial)) == pytest.approx(1.0, abs=1e-6)
+    assert kept == 0.5625 and math.degrees(miss_rad(aim, partial)) == pytest.approx(1.125, abs=1e-6)   # to 1/16
     assert corrective_aim(aim, aim, landed, prior, lambda a: False)[1] == 0.0
