@@ -311,18 +311,21 @@ def _command_maps(knots: int, m: int, steps: int) -> np.ndarray:
 class _KnotOutputs:
     """Linear outputs ``o = C_x x_k + C_u u_k + c`` with bounds at knots 1 … N+T, as functions of ``z``."""
 
-    def __init__(self, problem, model, knots, state_maps, state_offsets, command_maps):
+    def __init__(self, problem, model, knots, state_maps, state_offsets, command_maps, tensions_only: bool = False):
         limits, m = problem.limits, problem.inputs
         steps = knots + problem.tail_knots
         n = state_maps.shape[1]
         c = model.tension_state.shape[1]
-        on_state = [model.tension_state[1:], np.zeros((steps, m, n))]
-        on_input = [model.tension_input[1:], np.broadcast_to(np.eye(m), (steps, m, m))]
-        offset = [model.tension_offset[1:], np.zeros((steps, m))]
-        lower = [problem.tension_floor(knots), np.tile(limits.position_min_rad, (steps, 1))]
-        upper = [np.full((steps, c), np.inf), np.tile(limits.position_max_rad, (steps, 1))]
-        lower[1][knots:], upper[1][knots:] = -np.inf, np.inf     # after U_N the command is U_N itself
-        if problem.output_rows is not None:
+        on_state, on_input, offset = [model.tension_state[1:]], [model.tension_input[1:]], [model.tension_offset[1:]]
+        lower, upper = [problem.tension_floor(knots)], [np.full((steps, c), np.inf)]
+        if not tensions_only:
+            on_state.append(np.zeros((steps, m, n)))
+            on_input.append(np.broadcast_to(np.eye(m), (steps, m, m)))
+            offset.append(np.zeros((steps, m)))
+            lower.append(np.tile(limits.position_min_rad, (steps, 1)))
+            upper.append(np.tile(limits.position_max_rad, (steps, 1)))
+            lower[1][knots:], upper[1][knots:] = -np.inf, np.inf     # after U_N the command is U_N itself
+        if problem.output_rows is not None and not tensions_only:
             rows = problem.output_rows
             r = rows.shape[0]
             on_state.append(np.broadcast_to(rows[:, :n], (steps, r, n)))
@@ -360,26 +363,29 @@ class _KnotOutputs:
 _OUTPUT_TOLERANCE = 1e-6
 
 
-def _solve_with_lazy_outputs(base: QuadraticProgram, outputs: _KnotOutputs, solver: str,
+def _solve_with_lazy_outputs(base: QuadraticProgram, outputs: list[_KnotOutputs], solver: str,
                              warm_start: np.ndarray | None, max_rounds: int = 30) -> QPResult:
-    """Solve with only the output rows that bind: those active at the warm start, then every violated one."""
-    active = np.zeros(outputs.lower.shape, dtype=bool)
+    """Solve with only the output rows that bind (of every model's ``outputs``): those active at the warm start,
+    then every violated one."""
+    active = [np.zeros(output.lower.shape, dtype=bool) for output in outputs]
     if warm_start is not None:
-        active |= outputs.excess(warm_start) > -_OUTPUT_TOLERANCE
+        for mask, output in zip(active, outputs):
+            mask |= output.excess(warm_start) > -_OUTPUT_TOLERANCE
     iterations, elapsed, guess = 0, 0.0, warm_start
     for _ in range(max_rounds):
-        knot, index = np.nonzero(active)
-        matrix, lower, upper = outputs.rows(knot, index)
+        rows = [output.rows(*np.nonzero(mask)) for mask, output in zip(active, outputs)]
+        matrix, lower, upper = (np.concatenate(parts) for parts in zip(*rows))
         program = QuadraticProgram(base.hessian, base.gradient, base.lower, base.upper, matrix, lower, upper)
         result = solve(program, solver, guess)
         iterations += result.iterations
         elapsed += result.solve_time_s
         if result.status != "optimal":
             return QPResult(result.status, None, float("inf"), solver, iterations, elapsed, result.detail)
-        violated = ~active & (outputs.excess(result.x) > _OUTPUT_TOLERANCE)
-        if not violated.any():
+        violated = [~mask & (output.excess(result.x) > _OUTPUT_TOLERANCE) for mask, output in zip(active, outputs)]
+        if not any(v.any() for v in violated):
             return QPResult("optimal", result.x, result.objective, solver, iterations, elapsed, result.detail)
-        active |= violated
+        for mask, v in zip(active, violated):
+            mask |= v
         guess = result.x
     return QPResult("failed", None, float("inf"), solver, iterations, elapsed,
                     f"outputs still violated after {max_rounds} rounds")
@@ -422,13 +428,17 @@ def _cost_blocks(problem: HorizonProblem, knots: int, state_maps: np.ndarray, st
 
 
 def solve_horizon(problem: HorizonProblem, model: AffineModelSequence, knots: int,
-                  solver: str = DEFAULT_SOLVER, warm_start: np.ndarray | None = None) -> HorizonSolution:
+                  solver: str = DEFAULT_SOLVER, warm_start: np.ndarray | None = None,
+                  scenarios: tuple[AffineModelSequence, ...] = ()) -> HorizonSolution:
     """The optimal knot commands for a saccade of ``knots`` intervals (see module doc).
 
     The decision variables are the knot increments, so the speed limit is a simple bound;
     the tension, position and output rows are handed to the solver lazily
     (:func:`_solve_with_lazy_outputs`), which returns the optimum of the full problem.
-    ``warm_start`` is a previous increment vector.
+    ``warm_start`` is a previous increment vector. Each of ``scenarios`` (another robot the model's
+    uncertainty allows, on the same knots) must keep its predicted tensions above the same floor
+    under the same commands: the robust plan of scenario-based MPC. The cost and the reported
+    prediction are ``model``'s.
     """
     if knots < 1:
         raise ValueError("a saccade needs at least one knot interval")
@@ -449,7 +459,9 @@ def solve_horizon(problem: HorizonProblem, model: AffineModelSequence, knots: in
     # Constrained outputs at knots 1 … N+T: tensions (≥ floor), knot positions (knots ≤ N) and the
     # extra output rows. They are evaluated from the predicted states, and only those the optimum
     # violates become QP rows (each round solves a relaxation, so the final optimum is exact).
-    outputs = _KnotOutputs(problem, model, knots, state_maps, state_offsets, command_maps)
+    outputs = [_KnotOutputs(problem, model, knots, state_maps, state_offsets, command_maps)]
+    outputs += [_KnotOutputs(problem, scenario, knots, *_condense(problem, scenario, knots), command_maps,
+                             tensions_only=True) for scenario in scenarios]
     step_limit = np.tile(limits.speed_max_rad_s * h, knots)
     base = QuadraticProgram(hessian, gradient, -step_limit, step_limit, np.zeros((0, size)), np.zeros(0), np.zeros(0))
     result = _solve_with_lazy_outputs(base, outputs, solver, warm_start)

@@ -244,9 +244,11 @@ def _to_global(point: OperatingPoint, eta: np.ndarray, progress: float, period_s
 class PathModel:
     """Operating points along the reference path and their blend for any progress schedule."""
 
-    def __init__(self, points: list[_GlobalPoint], goal_eta: np.ndarray):
+    def __init__(self, points: list[_GlobalPoint], goal_eta: np.ndarray, scenarios: tuple["PathModel", ...] = ()):
         self.points = points
         self.goal_eta = goal_eta
+        #: The same path for other robots the plan must keep taut (:func:`~.optimal_control.solve_horizon`).
+        self.scenarios = scenarios
         self._progress = np.array([p.progress for p in points])
         # Each point's matrices flattened into one row, so a blend is one matrix product.
         interval_names = ("transition", "input_start", "input_end", "offset")
@@ -408,7 +410,8 @@ class SaccadePlanner:
         count = int(np.clip(math.ceil(np.linalg.norm(goal_eta) / self.config.model_spacing_rad) + 1, 2,
                             self.config.max_model_points))
         nodes = np.linspace(0.0, 1.0, count)
-        points = []
+        points, corner_points = [], []
+        corner = self.plant.dynamic_corner
         for s in nodes:
             if s == 0.0:
                 equilibrium = start_eq
@@ -422,7 +425,10 @@ class SaccadePlanner:
                     continue                       # the blend then spans the neighbours
             points.append(_to_global(self.plant.operating_point(equilibrium), s * goal_eta, s,
                                      self.config.knot_period_s))
-        return PathModel(points, goal_eta)
+            if corner is not None:
+                corner_points.append(_to_global(self.plant.operating_point(equilibrium, corner), s * goal_eta, s,
+                                                self.config.knot_period_s))
+        return PathModel(points, goal_eta, (PathModel(corner_points, goal_eta),) if corner_points else ())
 
     def _problem(self, start_eq: HeldEquilibrium, target_eq: HeldEquilibrium, goal_eta: np.ndarray,
                  n: int) -> HorizonProblem:
@@ -445,7 +451,8 @@ class SaccadePlanner:
             progress = minimum_jerk_progress(knots, tail, lag)
         solution = None
         for _ in range(passes):
-            solution = solve_horizon(problem, model.sequence(progress), knots, self.config.solver, warm_start)
+            solution = solve_horizon(problem, model.sequence(progress), knots, self.config.solver, warm_start,
+                                     tuple(scenario.sequence(progress) for scenario in model.scenarios))
             if solution.status != "optimal":
                 break
             progress = np.maximum.accumulate(model.progress_of(solution.states))

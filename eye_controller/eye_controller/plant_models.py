@@ -19,7 +19,8 @@
 - **Margins where the model is uncertain** (``uncertainty_z`` > 0): a resting equilibrium must also
   keep its cables taut and the eye stiff for every robot within ``z`` standard deviations of the
   model's stated uncertainty (:mod:`eye_controller.robustness`); others are refused as
-  ``outside_workspace`` with the reason.
+  ``outside_workspace`` with the reason. In flight, the plan keeps the tensions of
+  :attr:`PlantModels.dynamic_corner` above its floor as well as the model's.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from eye_controller.optimal_control import CommandLimits
-from eye_controller.robustness import UncertaintyScreen
+from eye_controller.robustness import UncertaintyScreen, dynamic_corner
 from eye_description.description import EyeDescription
 from eye_plant_sim.dynamics import EyeModel
 from eye_plant_sim.linearize import linearize
@@ -95,6 +96,9 @@ class PlantModels:
         #: Standard deviations of the model's uncertainty a resting equilibrium must withstand (0: off).
         self.uncertainty_z = float(uncertainty_z)
         self.screen = UncertaintyScreen(description, path) if uncertainty_z > 0 else None
+        #: The least damped, heaviest robot within ``uncertainty_z`` (:func:`~eye_controller.robustness.dynamic_corner`),
+        #: whose tensions the planner keeps above its floor too; None where the model is taken as certain.
+        self.dynamic_corner = dynamic_corner(description, uncertainty_z, path) if uncertainty_z > 0 else None
         self.model = EyeModel.from_description(description, path=path)
         self.equilibrium_margin_n = float(equilibrium_margin_n)
         self._equilibria: dict[tuple[bytes, bool], HeldEquilibrium] = {}
@@ -170,7 +174,10 @@ class PlantModels:
                 return HeldEquilibrium(False, reason, rotation, nan, nan, nan, static)
         return HeldEquilibrium(True, "", rotation, static.spindle_rad, command, static.tensions_n, static)
 
-    def operating_point(self, equilibrium: HeldEquilibrium) -> OperatingPoint:
-        linear = linearize(self.model, equilibrium.static, motor_dynamics=True, motor=self.description.motor)
+    def operating_point(self, equilibrium: HeldEquilibrium, model: EyeModel | None = None) -> OperatingPoint:
+        """The linear model about ``equilibrium``: the model's own, or ``model``'s (the same statics, e.g.
+        :attr:`dynamic_corner`)."""
+        linear = linearize(self.model if model is None else model, equilibrium.static, motor_dynamics=True,
+                           motor=self.description.motor)
         return OperatingPoint(linear.A, linear.B, linear.tension_state, linear.tension_input, equilibrium.command,
                               equilibrium.tensions_n, equilibrium.extra_state)

@@ -17,6 +17,19 @@ stiffness is re-evaluated there. The root sum of squares over the quantities is 
 deviation. An equilibrium passes if every tension stays ``z`` standard deviations above the
 minimum plus ``margin_n`` and the smallest stiffness eigenvalue ``z`` standard deviations above
 :data:`eye_plant_sim.statics.STIFFNESS_MARGIN_N_M_PER_RAD`.
+
+**In flight** the robot's tensions leave the model's prediction further than at rest, and by its
+dynamics as much as by its statics (measured with the nominal model's plans, 60 saccades on robots
+perturbed only in geometry and zero offsets, or only in damping and inertia: the in-flight minimum
+tension fell 0.45 N and 0.6 N below the plan's prediction at the median, 1.2 N and 1.4 N at worst; on
+the model itself 0.08 N at worst). For the dynamics the planner plans against a second robot too,
+:func:`dynamic_corner`: the model with its damping ``z`` standard deviations lower and its inertia ``z``
+higher, the least damped, heaviest eye the uncertainty allows, whose predicted tensions must keep the
+same floor under the same commands. Lower damping and higher inertia both let the eye overshoot, and
+the overshoot slackens the antagonist (the opposite corner, damping ×1.6 and inertia ×0.6, slackened
+no cable in those 60 saccades; this one, ×0.4 and ×1.4, two). For the statics in flight, a per-cable
+floor of ``z`` standard deviations was tried and not kept: the path's equilibria sit at the floor, so
+it asks for co-contraction and refused 25 of 60 saccades; ``--margin-n`` raises the floor everywhere.
 """
 
 from __future__ import annotations
@@ -68,8 +81,7 @@ class UncertaintyScreen:
     """First-order spread of an equilibrium over the model's uncertainty (module doc)."""
 
     def __init__(self, description: EyeDescription, path: str = "wrapped"):
-        nominal = description.nominal if description.nominal is not None else description
-        overlay = description.calibration if description.calibration is not None else nominal_calibration(nominal)
+        nominal, overlay = _overlay(description)
         self.model = EyeModel.from_description(description, path=path)
         self.perturbed = [EyeModel.from_description(apply_calibration(nominal, moved), path=path)
                           for label, moved in one_sigma_perturbations(overlay)
@@ -91,3 +103,23 @@ class UncertaintyScreen:
             d_smallest.append(float(np.linalg.eigvalsh(moved_stiffness)[0]) - smallest)
         return Spread(np.asarray(tensions_n, dtype=float), np.sqrt(np.sum(np.square(d_tensions), axis=0)), smallest,
                       float(np.sqrt(np.sum(np.square(d_smallest)))))
+
+
+def _overlay(description: EyeDescription):
+    """The nominal description and the overlay (its calibration, or the nominal one with the tolerances)."""
+    nominal = description.nominal if description.nominal is not None else description
+    return nominal, description.calibration if description.calibration is not None else nominal_calibration(nominal)
+
+
+def dynamic_corner(description: EyeDescription, z: float, path: str = "wrapped") -> EyeModel | None:
+    """The model with its damping scale ``z`` standard deviations lower (at least a tenth of it) and its inertia
+    scale ``z`` higher (module doc); None when the model states no uncertainty for either."""
+    nominal, overlay = _overlay(description)
+    damping, inertia = (float(overlay.value(f"eyeball.{key}")) for key in ("damping_scale", "inertia_scale"))
+    damping_sigma, inertia_sigma = (float(overlay.uncertainties[f"eyeball.{key}"])
+                                    for key in ("damping_scale", "inertia_scale"))
+    if not (damping_sigma > 0 or inertia_sigma > 0):
+        return None
+    corner = overlay.replaced({"eyeball.damping_scale": np.array(max(damping - z * damping_sigma, 0.1 * damping)),
+                               "eyeball.inertia_scale": np.array(inertia + z * inertia_sigma)})
+    return EyeModel.from_description(apply_calibration(nominal, corner), path=path)

@@ -97,6 +97,21 @@ def test_tension_floor_binds_on_the_final_command(solver):
 
 
 @pytest.mark.parametrize("solver", SOLVERS)
+def test_a_scenario_robot_keeps_its_own_tensions_above_the_floor_under_the_same_commands(solver):
+    """The robust plan: a second robot whose cables are 0.1 N slacker (T = 9.9 − u) must also keep T ≥ 9.7, so
+    u ≤ 0.2 binds instead of the model's u ≤ 0.3; cost and prediction stay the model's."""
+    knots = 5
+    problem = toy_problem(goal=[0.5, 0.2, -0.4], tension_min=9.7)
+    solution = solve_horizon(problem, static_plant(knots + TAIL), knots, solver=solver,
+                             scenarios=(static_plant(knots + TAIL, tension_offset=9.9),))
+    final = np.minimum(closed_form_final(problem, knots), 0.2)
+    np.testing.assert_allclose(solution.commands[knots], final, atol=2e-5)
+    np.testing.assert_allclose(solution.tensions[1:], 10.0 - solution.commands[1:], atol=1e-9)   # the model's
+    assert np.min(9.9 - solution.commands[1:]) >= 9.7 - 1e-6
+    assert solution.total_cost == pytest.approx(closed_form_cost(problem, knots, final), rel=1e-5, abs=1e-9)
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
 def test_impossible_tension_floor_is_reported_infeasible(solver):
     problem = toy_problem(goal=[0.1, 0.1, 0.1], tension_min=50.0)  # needs u ≤ −40, below the position limit −10
     solution = solve_horizon(problem, static_plant(4 + TAIL), 4, solver=solver)

@@ -13,6 +13,7 @@ from eye_controller.planner import (REFUSAL_REASONS, SAME_ORIENTATION_RAD, Plann
 from eye_controller.plant_models import PlantModels
 from eye_controller.statistics import SaccadeRun
 from eye_controller.targets import TorsionRule, direction_from_angles
+from eye_description.calibration import apply_calibration, nominal_calibration
 from eye_description.description import load_description, with_pulleys
 from eye_description.frames import torsion_from_listing
 
@@ -93,6 +94,28 @@ def test_open_loop_saccade_settles_on_target_without_slack(planner, plant):
     hardware = planner.hardware_limits
     times, commands = plan.sampled(1e-3)
     assert hardware.command_violation(times, commands) == 0.0
+
+
+@pytest.mark.slow
+def test_where_the_model_is_uncertain_the_plan_keeps_a_less_damped_heavier_robot_taut(plant):
+    """A robot with half the damping and 1.3 times the inertia (within 2 standard deviations of the tolerances):
+    the model's plan lets its antagonist (MR) overshoot into slack; planned against the dynamic corner
+    (``uncertainty_z`` 2), every cable stays taut, in a saccade of the same duration."""
+    description = plant.description
+    robot = NonlinearPlant(apply_calibration(description, nominal_calibration(description).replaced(
+        {"eyeball.damping_scale": np.array(0.5), "eyeball.inertia_scale": np.array(1.3)})))
+    start, direction = listing(-13.5, 7.7), direction_from_angles(np.deg2rad(15.2), np.deg2rad(21.5))
+    lowest, durations = {}, {}
+    for z in (0.0, 2.0):
+        planner = SaccadePlanner(PlantModels(description, uncertainty_z=z))
+        start_eq = planner.plant.equilibrium(start)
+        plan = planner.plan_gaze(direction, start, start_eq)
+        assert plan.accepted, plan.detail
+        run = robot.run(start, start_eq.command, plan.command_at, plan.duration_s + 0.3)
+        lowest[z], durations[z] = float(run.tensions_n.min()), plan.duration_s
+    minimum = float(np.min(plant.model.min_tension_n))
+    assert lowest[0.0] < minimum <= lowest[2.0]
+    assert durations[2.0] <= durations[0.0] + 0.02
 
 
 @pytest.mark.slow
