@@ -112,6 +112,9 @@ REST_S = 0.5
 TRUTH_HISTORY = 1000
 #: Tendon names of Nori's eye, as the plant's two-tendon model expects them.
 NORI_JOINTS = ("tendon_1", "tendon_2")
+#: The profile's planner node, and the eye's state it needs before it takes a target.
+PLANNER_NODE = "saccade_planner"
+PLANNER_STATE_TOPICS = ("/eye/orientation", "/eye/motor_states")
 #: Lockstep: the topic on which the conductor releases simulated time (a gate of the plant).
 RELEASE_TOPIC = "eye_demo/sim_release"
 #: The profile's recorder node (the sim profile's name for it).
@@ -305,6 +308,21 @@ class Conductor(Node):
                         and (self.lockstep or self.vision is not None), timeout_s,
                         "the plant, the driver and the vision estimate")
 
+    def wait_for_planner_state_readers(self, timeout_s: float = 60.0) -> None:
+        """Until the planner has subscribed to the eye's state (:data:`PLANNER_STATE_TOPICS`), then
+        :data:`DDS_MATCH_SETTLE_S` for the plant's writers to match it; before any simulated time is released.
+
+        The planner's node is in the graph before its subscriptions are (it builds its models first):
+        released too early, a lockstep plant publishes the state that starts the run before the planner
+        hears it, then waits for the conductor, and the planner never receives the eye state."""
+        def subscribed() -> bool:
+            return all(any(r.node_name == PLANNER_NODE for r in self.get_subscriptions_info_by_topic(topic))
+                       for topic in PLANNER_STATE_TOPICS)
+
+        self._spin(subscribed, timeout_s, "the planner to subscribe to the eye's state")
+        settled = time.monotonic() + DDS_MATCH_SETTLE_S
+        self._spin(lambda: time.monotonic() >= settled, timeout_s, "the planner's state readers to match")
+
     def wait_for_recorder(self, nodes: list[tuple[str, str]], exclude: set[str], timeout_s: float = 60.0) -> None:
         """Until the recorder subscribes to every topic ``nodes`` ((name, namespace)) and the conductor publish, but
         ``exclude`` and hidden ones; before any simulated time is released, so in lockstep the
@@ -398,7 +416,7 @@ class Conductor(Node):
 
         def planner_hears_targets() -> bool:  # DDS matches the two ends apart: this writer has to match its reader
             readers = self.get_subscriptions_info_by_topic(self.targets.topic_name)
-            return (any(r.node_name == "saccade_planner" for r in readers)
+            return (any(r.node_name == PLANNER_NODE for r in readers)
                     and self.targets.get_subscription_count() >= len(readers))
 
         self._spin(planner_hears_targets, timeout_s, "the planner's eye/target subscription to match")
@@ -519,6 +537,7 @@ def run_six_cable(options: DemoOptions, log: Callable[[str], None]) -> dict:
         conductor = Conductor(not options.real_time, 1.0 / options.camera_rate_hz)
         try:
             wait_for_profile_recorder(conductor, profile)
+            conductor.wait_for_planner_state_readers()
             conductor.wait_for_graph()
             conductor.wait_for_planner()
             log(f"six-cable graph up: {', '.join(runner.alive())}")
@@ -597,6 +616,7 @@ def run_mismatched(options: DemoOptions, log: Callable[[str], None], calibration
         conductor = Conductor(not options.real_time)
         try:
             wait_for_profile_recorder(conductor, profile)
+            conductor.wait_for_planner_state_readers()
             conductor.wait_for_graph()
             conductor.wait_for_planner()
             log(f"{stage} graph up (plant: {robot.name}): {', '.join(runner.alive())}")
