@@ -37,7 +37,7 @@ from eye_description.description import EyeDescription, load_description
 from eye_description.fields import DescriptionError
 from eye_plant_sim.robot import load_robot_description
 
-from .fit import CalibrationError, calibrate
+from .fit import MIN_FIT_POSTURES, CalibrationError, calibrate
 from .postures import believed_plant, posture_set, schedule
 from .procedure import OfflineConfig, record_offline
 from .recording import Recording, extract
@@ -53,13 +53,15 @@ def held_out_mask(count: int) -> np.ndarray:
 
 
 def calibrate_recording(recording: Recording, nominal: EyeDescription, robot_name: str, source: str,
-                        truth=None) -> tuple[object, dict]:
-    """Settled postures and transients of ``recording``, both fit stages, and the report."""
+                        truth=None, dynamic: bool = True, min_postures: int = MIN_FIT_POSTURES) -> tuple[object, dict]:
+    """Settled postures and transients of ``recording``, both fit stages (the static one alone without
+    ``dynamic``: damping and inertia stay at their priors), and the report; at least ``min_postures`` fitted."""
     postures, transients = extract(recording, nominal.motor.rad_per_pulse)
-    result = calibrate(nominal, nominal_calibration(nominal), postures, transients, held_out_mask(len(postures)),
-                       robot_name, source, truth)
+    result = calibrate(nominal, nominal_calibration(nominal), postures, transients if dynamic else [],
+                       held_out_mask(len(postures)), robot_name, source, truth, min_postures)
     report = dict(result.report)
     report["robot_time_s"] = recording.robot_time_s
+    report["dynamic_fit"] = "run" if dynamic else "skipped: damping and inertia scales kept at their priors"
     return result, report
 
 

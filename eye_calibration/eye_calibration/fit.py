@@ -65,6 +65,8 @@ from .recording import SettledPosture, Transient
 from .sensors import (VISION_POSITION_SIGMA_M, VISION_ROTATION_SIGMA_RAD, VisionModel, current_tension_sigma_n,
                       tension_from_current)
 
+#: Settled postures the full procedure's fit needs, besides the held-out ones (a shorter procedure may ask fewer).
+MIN_FIT_POSTURES = 20
 #: A parameter counts as identified when the data shrink its standard deviation below this fraction of the prior's.
 IDENTIFIED_RATIO = 0.5
 #: Posterior variance (as a fraction of the prior's) above which a direction counts as not separated by the data.
@@ -499,7 +501,7 @@ def _true_change(parameter: FitParameter, truth: Calibration, prior: Calibration
 
 def calibrate(nominal: EyeDescription, prior: Calibration, postures: list[SettledPosture],
               transients: list[Transient], held_out: np.ndarray, robot_name: str, source: str,
-              truth: Calibration | None = None, min_postures: int = 20) -> CalibrationResult:
+              truth: Calibration | None = None, min_postures: int = MIN_FIT_POSTURES) -> CalibrationResult:
     """Both stages on the fit postures, the report on the held-out ones (module doc).
 
     Raises :class:`CalibrationError` if there are too few postures or a stage does not converge.

@@ -59,7 +59,7 @@ from eye_bringup.recorder_node import DEFAULT_EXCLUDE
 from eye_calibration.bag import recording_from_bag
 from eye_calibration.cli import (EXIT_NOT_CALIBRATED, calibrate_recording, print_outcome, truth_coverage,
                                  write_overlay)
-from eye_calibration.fit import CalibrationError
+from eye_calibration.fit import MIN_FIT_POSTURES, CalibrationError
 from eye_calibration.postures import PostureSetConfig
 from eye_description.calibration import nominal_calibration
 from eye_description.description import load_description
@@ -102,6 +102,8 @@ class GraphCalibration:
     real_time: bool = False         # sim: the host's clock instead of lockstep
     log_dir: Path | None = None     # each node's log, DIR/<node>.log
     overrides: tuple[str, ...] = () # NODE.PARAM=VALUE, as eye-graph --set (e.g. the driver's port)
+    dynamic: bool = True            # also fit damping and inertia to the transients (False: static fit alone)
+    min_postures: int = MIN_FIT_POSTURES   # settled postures the fit needs besides the held-out ones
 
 
 def calibration_profile(options: GraphCalibration) -> Profile:
@@ -260,7 +262,8 @@ def fit_recorded_run(options: GraphCalibration, run: dict, log: Callable[[str], 
     clock = time.monotonic()
     recording = recording_from_bag(options.bag)
     result, report = calibrate_recording(recording, nominal, f"calibrated through the {run['profile']} graph",
-                                         f"eye-calibrate-graph --profile {run['profile']} (bag {options.bag})", truth)
+                                         f"eye-calibrate-graph --profile {run['profile']} (bag {options.bag})", truth,
+                                         options.dynamic, options.min_postures)
     report.update(run)
     report["fit_wall_s"] = time.monotonic() - clock
     if truth is not None:
