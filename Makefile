@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 PACKAGES := eye_description eye_plant_sim eye_controller eye_vision eye_dynamixel_driver eye_calibration ros_ws/src/eye_bringup
 STAMP := $(VENV)/.installed
 
-.PHONY: venv demo test colcon clean
+.PHONY: venv demo demo-calibrated test colcon clean
 
 venv: $(STAMP)
 
@@ -22,6 +22,11 @@ $(STAMP): requirements.txt $(foreach p,$(PACKAGES),$(p)/setup.py)
 
 demo: venv
 	$(BIN)/eye-demo
+
+# The demo with its mismatched robot calibrated through DDS before the after-calibration round (longer:
+# eye_bringup README, "make demo").
+demo-calibrated: venv
+	$(BIN)/eye-demo --mismatch-calibrate
 
 test: venv
 	$(BIN)/python -m pytest

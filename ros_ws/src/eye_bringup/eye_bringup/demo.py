@@ -38,9 +38,14 @@ functions: :func:`eye_controller.targets.saccade_walk` and :mod:`eye_bringup.dem
    (horizontal) by ±2/3 of that (vertical), the first ``--mismatch-targets`` of them: one round **before** (the planner's correction and adaptation
    off, by parameter), then ``--mismatch-rounds`` rounds with both on (**adaptation**: the primary
    saccade's miss per trial, and the corrective saccades). The analysis's ``closed_loop`` section
-   shows the phases side by side. With ``--mismatch-calibration FILE`` (a calibration of that robot,
-   e.g. from ``eye-calibrate``) the same round runs once more on a graph whose planner plans with it
-   (its ``calibration_file``): **after calibration**, correction and adaptation off.
+   shows the phases side by side. With ``--mismatch-calibrate`` (``make demo-calibrated``) the robot is
+   calibrated through DDS meanwhile, in a process and DDS domain of its own (:func:`calibrate_mismatched`:
+   ``eye-calibrate-graph``'s conductor and fit on the sim graph whose plant is that robot, the currents from the
+   fake bus and the orientations from the vision node; a demo-sized posture set, :data:`DEMO_CALIBRATION_POSTURES`,
+   and the static fit alone); with ``--mismatch-calibration FILE`` a calibration made elsewhere stands in for it.
+   Then the same round runs once more on a graph whose planner plans with that calibration (its
+   ``calibration_file``): **after calibration**, correction and adaptation off. The summary line sets before,
+   adaptation and after calibration side by side.
 
 All graphs run in lockstep (:mod:`eye_plant_sim.lockstep`): the demo's conductor is a gate of
 the plant, so the figures are those of simulated time on any machine, however slow or loaded;
@@ -90,6 +95,8 @@ from eye_bringup.demo_programmes import closed_loop_knots, nori_cycle_knots
 from eye_bringup.graph import GraphRunner, Profile, load_profile
 from eye_bringup.recorder_node import DEFAULT_EXCLUDE
 from eye_bringup.ros_interop import DDS_MATCH_SETTLE_S
+from eye_calibration.fit import CalibrationError
+from eye_calibration.postures import PostureSetConfig
 from eye_controller.execution import SETTLE_S as BATCH_SETTLE_S
 from eye_controller.planner import PlannerConfig
 from eye_controller.plant_models import EQUILIBRIUM_MARGIN_N, PlantModels
@@ -479,6 +486,9 @@ class DemoOptions:
     mismatch_rounds: int = 2
     mismatch_targets: int = 2
     mismatch_calibration: Path | None = None
+    #: Calibrate the mismatched robot through DDS for the "after calibration" stage (unless a calibration is given):
+    #: off by default, since it takes ``make demo`` past its 3 minutes here (eye_bringup README).
+    mismatch_calibrate: bool = False
 
 
 def _progress(total: int, desc: str):
@@ -591,11 +601,51 @@ UNCERTAIN_MODEL_MARGINS = {"uncertainty_z": 2.0, "equilibrium_margin_n": EQUILIB
                            "tension_margin_n": PlannerConfig.tension_margin_n + 1.0}
 
 
-def run_mismatched(options: DemoOptions, log: Callable[[str], None], calibration: Path | None = None) -> dict:
-    """The mismatched robot (module doc, 4.): with ``calibration``, the "after calibration" stage."""
+def mismatched_robot(options: DemoOptions) -> Path:
+    """The mismatched robot's overlay in the output directory, written by :func:`write_mismatched_robot` if absent."""
     robot = options.out / f"robot_seed{options.mismatch_seed}.yaml"
     if not robot.exists():
         write_mismatched_robot(options.mismatch_seed, robot)
+    return robot
+
+
+#: The demo's posture set for calibrating the mismatched robot through DDS: the grid of
+#: :mod:`eye_calibration.postures` every 12° over ±12° about primary position, where the demo's targets are
+#: (3 × 3 gazes and the co-contracted twins the uncertainty screen keeps, which tell the zero offsets and
+#: stiffnesses from the geometry), led in from primary position: 18 postures, 21 s of the robot's time, against
+#: 127 postures and 141 s for the full set.
+#: What it leaves unidentified, and what its calibration is worth beyond the demo's targets: eye_bringup README.
+DEMO_CALIBRATION_POSTURES = PostureSetConfig(spacing_deg=12.0, horizontal_deg=(-12.0, 12.0), vertical_deg=(-12.0, 12.0))
+#: Settled postures the demo's fit needs besides the held-out ones (its set gives 15 and holds 3 out).
+DEMO_CALIBRATION_MIN_POSTURES = 10
+#: The eye camera's rate while the demo calibrates, Hz: every settled posture's window (0.2 s) gets the
+#: three frames the extraction asks (``eye_calibration.recording.ExtractionConfig``), and one to spare.
+DEMO_CALIBRATION_CAMERA_HZ = 20.0
+
+
+def calibrate_mismatched(options: DemoOptions, log: Callable[[str], None]) -> dict:
+    """The mismatched robot calibrated through DDS (module doc, 4.): ``eye-calibrate-graph``'s run on the sim
+    graph whose plant is that robot (driver on the fake bus, vision node, recorder), then its fit, static
+    alone (the planner's model needs the statics; damping and inertia stay at their priors), with rclpy up."""
+    from eye_bringup.calibration_graph import GraphCalibration, calibrate_through_graph
+
+    stage = GraphCalibration(out=options.out / f"calibration_seed{options.mismatch_seed}.yaml",
+                             bag=options.out / "calibration_bag", robot_file=str(mismatched_robot(options)),
+                             postures=DEMO_CALIBRATION_POSTURES, camera_rate_hz=DEMO_CALIBRATION_CAMERA_HZ,
+                             real_time=options.real_time, log_dir=options.out / "logs_calibration", dynamic=False,
+                             min_postures=DEMO_CALIBRATION_MIN_POSTURES)
+    began = time.monotonic()
+    report = calibrate_through_graph(stage, lambda line: log(f"calibration: {line}"))
+    report["stage_wall_s"] = time.monotonic() - began
+    log(f"calibration through DDS: {report['postures']['fit']} postures fitted, {report['robot_time_s']:.1f} s of "
+        f"the robot's time, {report['stage_wall_s']:.1f} s wall (graph {report['run_wall_s']:.1f} s, fit "
+        f"{report['fit_wall_s']:.1f} s)")
+    return report
+
+
+def run_mismatched(options: DemoOptions, log: Callable[[str], None], calibration: Path | None = None) -> dict:
+    """The mismatched robot (module doc, 4.): with ``calibration``, the "after calibration" stage."""
+    robot = mismatched_robot(options)
     stage = "mismatched_calibrated" if calibration is not None else "mismatched"
     bag = options.out / f"{stage}_bag"
     planner = {"correction_enabled": False, "adaptation_enabled": False, **UNCERTAIN_MODEL_MARGINS}
@@ -753,35 +803,59 @@ def _run_and_analyse(run: Callable[[DemoOptions, Callable[[str], None]], dict], 
 
 
 def run_mismatched_segment(options: DemoOptions, domain_id: int, began: float) -> dict:
-    """The mismatched robot's run and its analysis in DDS domain ``domain_id``; with
-    ``options.mismatch_calibration``, then the "after calibration" run in the next domain (module doc, 4.)."""
-    segment = {"nominal_model": _run_and_analyse(run_mismatched, options, domain_id, began, "the mismatched robot's",
-                                                 "report_mismatched")}
-    if options.mismatch_calibration is not None:
+    """The mismatched robot's run and its analysis in DDS domain ``domain_id``; beside it, in a process and domain
+    of its own (``domain_id + 2``), its calibration through DDS (:func:`calibrate_mismatched`), unless
+    ``options.mismatch_calibration`` gives one; then the "after calibration" run in ``domain_id + 1`` (module doc, 4.)."""
+    mismatched_robot(options)   # before the calibration's process reads it
+    calibration_file = options.mismatch_calibration
+    with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        calibrating = (pool.submit(_run_in_domain, calibrate_mismatched, options, (domain_id + 2) % 233, began)
+                       if calibration_file is None and options.mismatch_calibrate else None)
+        segment = {"nominal_model": _run_and_analyse(run_mismatched, options, domain_id, began,
+                                                     "the mismatched robot's", "report_mismatched")}
+        if calibrating is not None:
+            try:
+                segment["calibration"] = calibrating.result()
+                calibration_file = Path(segment["calibration"]["out"])
+            except (CalibrationError, TimeoutError) as error:   # the demo's other figures still count
+                segment["calibration"] = {"converged": False, "error": str(error)}
+                _logger(began)(f"calibration through DDS FAILED, no after-calibration stage: {error}")
+    if calibration_file is not None:
         segment["calibrated_model"] = _run_and_analyse(
-            functools.partial(run_mismatched, calibration=options.mismatch_calibration), options, domain_id + 1, began,
+            functools.partial(run_mismatched, calibration=calibration_file), options, (domain_id + 1) % 233, began,
             "the calibrated model's", "report_mismatched_calibrated")
+    runs = {key.split("_")[0]: segment[key]["analysis"]["sections"] for key in ("nominal_model", "calibrated_model")
+            if key in segment}
     phases = {}
-    for run in segment.values():
-        section = run["analysis"]["sections"]["closed_loop"]
-        phases.update(section.get("phases", {}) if section["status"] == "ok" else {})
+    for sections in runs.values():
+        phases.update(sections["closed_loop"].get("phases", {}) if sections["closed_loop"]["status"] == "ok" else {})
     segment["phases"] = phases
     segment["summary"] = mismatch_summary_line(options.mismatch_seed, phases,
-                                               segment["nominal_model"]["analysis"]["sections"]["tension"],
-                                               options.mismatch_targets)
+                                               {model: sections["tension"] for model, sections in runs.items()},
+                                               options.mismatch_targets, segment.get("calibration"))
     return segment
 
 
-def mismatch_summary_line(seed: int, phases: dict, tension: dict, targets: int) -> str:
-    """The demo's summary line of the mismatched robot: each phase's primary and final miss, side by side."""
+def mismatch_summary_line(seed: int, phases: dict, tensions: dict[str, dict], targets: int,
+                          calibration: dict | None = None) -> str:
+    """The demo's summary line of the mismatched robot: each phase's primary and final miss side by side, each
+    model's slack samples (``tensions``: the analysis's tension section by model), and how ``calibration`` (the
+    report of :func:`calibrate_mismatched`, if the demo calibrated) was made."""
     def one(name, phase):
         last_round = phase["primary_miss_per_trial_deg"][-targets:]
         return (f"{name} primary {phase['primary_miss_deg']['median']:.2f}"
                 + (f" (last round {np.median(last_round):.2f})" if name == "adaptation" else "")
                 + f", final {phase['final_miss_deg']['median']:.2f} / max {phase['final_miss_deg']['max']:.2f}")
-    slack = (f"{tension['slack_samples']} slack samples" if tension.get("status") == "ok" else "slack absent")
+    slack = ", ".join(f"{model} model {tension['slack_samples'] if tension.get('status') == 'ok' else 'absent'}"
+                      for model, tension in tensions.items())
+    made = ("" if calibration is None else
+            f"; calibration through DDS failed: {calibration['error']}" if not calibration["converged"] else
+            f"; calibrated through DDS: {calibration['postures']['fit']} postures fitted in "
+            f"{calibration['robot_time_s']:.1f} s of robot time, static fit, held-out vision "
+            f"{calibration['held_out_residuals']['calibrated']['vision_rms_deg']:.3f} deg RMS (nominal "
+            f"{calibration['held_out_residuals']['nominal']['vision_rms_deg']:.3f})")
     return (f"mismatched robot (eye-sim perturb --seed {seed}), miss median deg: "
-            + "; ".join(one(name, phase) for name, phase in phases.items()) + f"; {slack}")
+            + "; ".join(one(name, phase) for name, phase in phases.items()) + f"; slack samples: {slack}{made}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -815,6 +889,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--mismatch-calibration", type=Path, default=None, metavar="YAML",
                         help="a calibration of the mismatched robot: run its round once more with the planner "
                              "planning with it (after calibration)")
+    parser.add_argument("--mismatch-calibrate", action="store_true",
+                        help="calibrate the mismatched robot through DDS (eye-calibrate-graph's run on a demo-sized "
+                             "posture set, static fit), then run its round once more with that calibration "
+                             "(after calibration; `make demo-calibrated`)")
     parser.add_argument("--real-time", action="store_true",
                         help="run the graphs on the host's clock, not in lockstep (timing experiments)")
     args = parser.parse_args(argv)
@@ -824,7 +902,7 @@ def main(argv: list[str] | None = None) -> int:
                           cycles=args.cycles, inverse_cycles=args.inverse_cycles, amplitude_deg=args.amplitude_deg,
                           real_time=args.real_time, mismatch_seed=args.mismatch_seed,
                           mismatch_gaze_deg=args.mismatch_gaze_deg, mismatch_rounds=args.mismatch_rounds,
-                          mismatch_targets=args.mismatch_targets,
+                          mismatch_targets=args.mismatch_targets, mismatch_calibrate=args.mismatch_calibrate,
                           mismatch_calibration=args.mismatch_calibration.resolve() if args.mismatch_calibration
                           else None)
     options.out.mkdir(parents=True, exist_ok=True)
@@ -860,7 +938,10 @@ def main(argv: list[str] | None = None) -> int:
     print()
     runs = [six_cable, nori] + ([] if mismatched is None else
                                 [run for key, run in mismatched.items() if key.endswith("_model")])
-    print(f"bags:    {'  '.join(run['bag'] for run in runs)}")
+    bags = [run["bag"] for run in runs]
+    if mismatched is not None and "bag" in mismatched.get("calibration", {}):
+        bags.append(mismatched["calibration"]["bag"])     # the calibration's, through DDS
+    print(f"bags:    {'  '.join(bags)}")
     print(f"reports: {'  '.join(run['analysis']['html'] for run in runs)}")
     print(f"numbers: {options.out / 'demo.json'}")
     for line in summary:
