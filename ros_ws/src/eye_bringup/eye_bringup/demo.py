@@ -122,6 +122,11 @@ NORI_JOINTS = ("tendon_1", "tendon_2")
 #: The profile's planner node, and the eye's state it needs before it takes a target.
 PLANNER_NODE = "saccade_planner"
 PLANNER_STATE_TOPICS = ("/eye/orientation", "/eye/motor_states")
+#: After the planner has subscribed to the eye's state, how long before simulated time is released, s. Whether the
+#: plant's and the driver's writers have matched the planner's readers cannot be seen from here, and a state they
+#: publish before they match is lost to the planner (volatile QoS), which then waits for it forever in lockstep:
+#: :data:`DDS_MATCH_SETTLE_S` (0.5 s) was seen too short on a loaded host (the planner held a target, 0 plans).
+PLANNER_MATCH_SETTLE_S = 2.0
 #: Lockstep: the topic on which the conductor releases simulated time (a gate of the plant).
 RELEASE_TOPIC = "eye_demo/sim_release"
 #: The profile's recorder node (the sim profile's name for it).
@@ -317,7 +322,7 @@ class Conductor(Node):
 
     def wait_for_planner_state_readers(self, timeout_s: float = 60.0) -> None:
         """Until the planner has subscribed to the eye's state (:data:`PLANNER_STATE_TOPICS`), then
-        :data:`DDS_MATCH_SETTLE_S` for the plant's writers to match it; before any simulated time is released.
+        :data:`PLANNER_MATCH_SETTLE_S` for the plant's writers to match it; before any simulated time is released.
 
         The planner's node is in the graph before its subscriptions are (it builds its models first):
         released too early, a lockstep plant publishes the state that starts the run before the planner
@@ -327,7 +332,7 @@ class Conductor(Node):
                        for topic in PLANNER_STATE_TOPICS)
 
         self._spin(subscribed, timeout_s, "the planner to subscribe to the eye's state")
-        settled = time.monotonic() + DDS_MATCH_SETTLE_S
+        settled = time.monotonic() + PLANNER_MATCH_SETTLE_S
         self._spin(lambda: time.monotonic() >= settled, timeout_s, "the planner's state readers to match")
 
     def wait_for_recorder(self, nodes: list[tuple[str, str]], exclude: set[str], timeout_s: float = 60.0) -> None:
