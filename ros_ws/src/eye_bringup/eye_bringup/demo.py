@@ -38,7 +38,7 @@ functions: :func:`eye_controller.targets.saccade_walk` and :mod:`eye_bringup.dem
    (horizontal) by ±2/3 of that (vertical), the first ``--mismatch-targets`` of them: one round **before** (the planner's correction and adaptation
    off, by parameter), then ``--mismatch-rounds`` rounds with both on (**adaptation**: the primary
    saccade's miss per trial, and the corrective saccades). The analysis's ``closed_loop`` section
-   shows the phases side by side. With ``--mismatch-calibrate`` (``make demo-calibrated``) the robot is
+   shows the phases side by side. Unless ``--no-mismatch-calibrate``, the robot is
    calibrated through DDS meanwhile, in a process and DDS domain of its own (:func:`calibrate_mismatched`:
    ``eye-calibrate-graph``'s conductor and fit on the sim graph whose plant is that robot, the currents from the
    fake bus and the orientations from the vision node; a demo-sized posture set, :data:`DEMO_CALIBRATION_POSTURES`,
@@ -491,9 +491,8 @@ class DemoOptions:
     mismatch_rounds: int = 2
     mismatch_targets: int = 2
     mismatch_calibration: Path | None = None
-    #: Calibrate the mismatched robot through DDS for the "after calibration" stage (unless a calibration is given):
-    #: off by default, since it takes ``make demo`` past its 3 minutes here (eye_bringup README).
-    mismatch_calibrate: bool = False
+    #: Calibrate the mismatched robot through DDS for the "after calibration" stage (unless a calibration is given).
+    mismatch_calibrate: bool = True
 
 
 def _progress(total: int, desc: str):
@@ -626,6 +625,11 @@ DEMO_CALIBRATION_MIN_POSTURES = 10
 #: The eye camera's rate while the demo calibrates, Hz: every settled posture's window (0.2 s) gets the
 #: three frames the extraction asks (``eye_calibration.recording.ExtractionConfig``), and one to spare.
 DEMO_CALIBRATION_CAMERA_HZ = 20.0
+#: The bus cycle and the plant's lockstep tick while the demo calibrates, Hz (the sim profile's 200 Hz elsewhere):
+#: the schedule's holds and slow ramps need no faster command stream (the motors' own profile and PID run at their
+#: 1 kHz control period either way), and each lockstep tick is a round trip between the plant and the driver, so
+#: the schedule takes about half the wall time and the nodes about half the CPU (eye_bringup README).
+DEMO_CALIBRATION_CYCLE_HZ = 100.0
 
 
 def calibrate_mismatched(options: DemoOptions, log: Callable[[str], None]) -> dict:
@@ -638,7 +642,9 @@ def calibrate_mismatched(options: DemoOptions, log: Callable[[str], None]) -> di
                              bag=options.out / "calibration_bag", robot_file=str(mismatched_robot(options)),
                              postures=DEMO_CALIBRATION_POSTURES, camera_rate_hz=DEMO_CALIBRATION_CAMERA_HZ,
                              real_time=options.real_time, log_dir=options.out / "logs_calibration", dynamic=False,
-                             min_postures=DEMO_CALIBRATION_MIN_POSTURES)
+                             min_postures=DEMO_CALIBRATION_MIN_POSTURES,
+                             overrides=(f"dynamixel_driver.cycle_rate_hz={DEMO_CALIBRATION_CYCLE_HZ!r}",
+                                        f"plant_sim.publish_rate_hz={DEMO_CALIBRATION_CYCLE_HZ!r}"))
     began = time.monotonic()
     report = calibrate_through_graph(stage, lambda line: log(f"calibration: {line}"))
     report["stage_wall_s"] = time.monotonic() - began
@@ -890,14 +896,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--mismatch-rounds", type=int, default=defaults.mismatch_rounds,
                         help="rounds of the four targets with correction and adaptation on (0: no mismatched run)")
     parser.add_argument("--mismatch-targets", type=int, default=defaults.mismatch_targets, choices=range(1, 5),
-                        metavar="N", help="how many of the four corners each round visits (default 4)")
+                        metavar="N", help=f"how many of the four corners each round visits (default {defaults.mismatch_targets})")
     parser.add_argument("--mismatch-calibration", type=Path, default=None, metavar="YAML",
                         help="a calibration of the mismatched robot: run its round once more with the planner "
                              "planning with it (after calibration)")
-    parser.add_argument("--mismatch-calibrate", action="store_true",
+    parser.add_argument("--mismatch-calibrate", action=argparse.BooleanOptionalAction, default=defaults.mismatch_calibrate,
                         help="calibrate the mismatched robot through DDS (eye-calibrate-graph's run on a demo-sized "
                              "posture set, static fit), then run its round once more with that calibration "
-                             "(after calibration; `make demo-calibrated`)")
+                             "(after calibration; on by default)")
     parser.add_argument("--real-time", action="store_true",
                         help="run the graphs on the host's clock, not in lockstep (timing experiments)")
     args = parser.parse_args(argv)
