@@ -38,7 +38,7 @@ functions: :func:`eye_controller.targets.saccade_walk` and :mod:`eye_bringup.dem
    (horizontal) by ±2/3 of that (vertical), the first ``--mismatch-targets`` of them: one round **before** (the planner's correction and adaptation
    off, by parameter), then ``--mismatch-rounds`` rounds with both on (**adaptation**: the primary
    saccade's miss per trial, and the corrective saccades). The analysis's ``closed_loop`` section
-   shows the phases side by side. Unless ``--no-mismatch-calibrate``, the robot is
+   shows the phases side by side. With ``--mismatch-calibrate`` (``make demo-calibrated``) the robot is
    calibrated through DDS meanwhile, in a process and DDS domain of its own (:func:`calibrate_mismatched`:
    ``eye-calibrate-graph``'s conductor and fit on the sim graph whose plant is that robot, the currents from the
    fake bus and the orientations from the vision node; a demo-sized posture set, :data:`DEMO_CALIBRATION_POSTURES`,
@@ -491,8 +491,9 @@ class DemoOptions:
     mismatch_rounds: int = 2
     mismatch_targets: int = 2
     mismatch_calibration: Path | None = None
-    #: Calibrate the mismatched robot through DDS for the "after calibration" stage (unless a calibration is given).
-    mismatch_calibrate: bool = True
+    #: Calibrate the mismatched robot through DDS for the "after calibration" stage (unless a calibration is given):
+    #: off by default, since it takes ``make demo`` past its 3 minutes here (eye_bringup README).
+    mismatch_calibrate: bool = False
 
 
 def _progress(total: int, desc: str):
@@ -900,10 +901,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--mismatch-calibration", type=Path, default=None, metavar="YAML",
                         help="a calibration of the mismatched robot: run its round once more with the planner "
                              "planning with it (after calibration)")
-    parser.add_argument("--mismatch-calibrate", action=argparse.BooleanOptionalAction, default=defaults.mismatch_calibrate,
+    parser.add_argument("--mismatch-calibrate", action="store_true",
                         help="calibrate the mismatched robot through DDS (eye-calibrate-graph's run on a demo-sized "
                              "posture set, static fit), then run its round once more with that calibration "
-                             "(after calibration; on by default)")
+                             "(after calibration; `make demo-calibrated`)")
     parser.add_argument("--real-time", action="store_true",
                         help="run the graphs on the host's clock, not in lockstep (timing experiments)")
     args = parser.parse_args(argv)
