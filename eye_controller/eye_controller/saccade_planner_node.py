@@ -26,10 +26,13 @@ Topics (relative names; SI units, angles in rad, frame ``head``)
   refused and bad messages, and of the closed loop's landings, corrective saccades and adaptation
   updates.
 
-**The model** (``calibration_file``, fixed at start): the planner plans with the nominal description,
-or with a believed calibration overlay applied (``eye-calibrate`` writes one), loaded and checked by
-:func:`eye_plant_sim.robot.load_robot_description` (a bad file stops the node at start, naming its
-field). ``uncertainty_z`` and ``equilibrium_margin_n`` are the margins where that model is uncertain
+**The model** (``calibration_file``): the planner plans with the nominal description, or with a
+believed calibration overlay applied (``eye-calibrate`` writes one), loaded and checked by
+:func:`eye_plant_sim.robot.load_robot_description`. A bad file stops the node at start, naming its
+field. Set at run time (a new calibration, without restarting the graph), it is taken only between
+trials; a bad file is refused with the field named and the planner keeps its model. The miss prior and
+the adaptation then start afresh, since both were learnt against the old model
+(:meth:`TrialLoop.new_model`); the trials go on counting. ``uncertainty_z`` and ``equilibrium_margin_n`` are the margins where that model is uncertain
 (:mod:`eye_controller.robustness`: ``eye-plan batch --uncertainty-z``, ``--margin-n``).
 
 **The closed loop** (issue 11, :mod:`eye_controller.trial_loop`). ``settle_s`` after a plan's last
@@ -73,6 +76,7 @@ from __future__ import annotations
 
 import collections
 import math
+from dataclasses import replace
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -141,11 +145,9 @@ class SaccadePlannerNode(Node):
         self._lockstep = bool(self._param("lockstep"))
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        calibration = self._param("calibration_file") or None
+        calibration = self._param("calibration_file")
         self._model_name = calibration or "nominal"
-        self._description = with_pulleys(load_robot_description(calibration), self._param("pulleys"))
-        self._plant = PlantModels(self._description, equilibrium_margin_n=self._param("equilibrium_margin_n"),
-                                  uncertainty_z=self._param("uncertainty_z"))
+        self._plant = self._models(calibration)
         self._planner = self._make_planner()
         self._loop = TrialLoop(lambda aim: self._plant.equilibrium(aim).feasible, MissPrior.from_models(self._plant),
                                LoopSettings(**{field: self._param(name) for name, field in _LOOP_PARAMETERS.items()}))
@@ -205,8 +207,9 @@ class SaccadePlannerNode(Node):
         declare(self, "pulleys", "none", f"rectus cable routing of the plant model: one of {', '.join(PULLEY_MODELS)} "
                 "(fixed at start; set it as the plant's)", read_only=True)
         declare(self, "calibration_file", "", "the believed calibration overlay the planner plans with (e.g. from "
-                "eye-calibrate); empty: the nominal description. Refused at start, naming the field, if it is "
-                "malformed or its cables cannot be taut at primary position; fixed at start", read_only=True)
+                "eye-calibrate); empty: the nominal description. Refused, naming the field, if it is malformed or "
+                "its cables cannot be taut at primary position (at start the node stops). Set at run time only "
+                "between trials: the miss prior and the adaptation start afresh")
         declare(self, "uncertainty_z", 0.0, "refuse resting equilibria that a robot this many standard deviations of "
                 "the model's stated uncertainty away could not hold taut and stiff (eye_controller.robustness; "
                 "0: off); fixed at start", (0.0, 5.0), read_only=True)
@@ -246,16 +249,39 @@ class SaccadePlannerNode(Node):
     def _make_planner(self) -> SaccadePlanner:
         return SaccadePlanner(self._plant, self._config_from(self._current_values()))
 
+    def _models(self, calibration: str) -> PlantModels:
+        """The planner's models of the description with ``calibration`` applied (empty: the nominal one)."""
+        description = with_pulleys(load_robot_description(calibration or None), self._param("pulleys"))
+        return PlantModels(description, equilibrium_margin_n=self._param("equilibrium_margin_n"),
+                           uncertainty_z=self._param("uncertainty_z"))
+
+    def _new_model(self, calibration: str) -> str | None:
+        """Plan with ``calibration`` from the next trial on (module doc, "The model"); why not, or None."""
+        if self._loop.awaiting is not None or self._pending:
+            return "calibration_file: a trial is in flight; set it between trials"
+        try:
+            plant = self._models(calibration)
+        except (ValueError, OSError) as error:    # DescriptionError names the field
+            return f"calibration_file: {error}"
+        self._plant, self._model_name, self._last_target = plant, calibration or "nominal", None
+        self._loop.new_model(MissPrior.from_models(plant))
+        self.get_logger().info(f"planning with {self._model_name} from the next trial on")
+        return None
+
     def _on_set_parameters(self, parameters) -> SetParametersResult:
         values = self._current_values()
         values.update({p.name: p.value for p in parameters if p.name in values})
         loop = {_LOOP_PARAMETERS[p.name]: p.value for p in parameters if p.name in _LOOP_PARAMETERS}
         try:
             config = self._config_from(values)
-            if loop:
-                self._loop.configure(**loop)
+            replace(self._loop.settings, **loop)    # checked before anything changes
         except (ValueError, TypeError) as error:
             return SetParametersResult(successful=False, reason=str(error))
+        calibration = next((p.value for p in parameters if p.name == "calibration_file"), None)
+        if calibration is not None and (refused := self._new_model(calibration)) is not None:
+            return SetParametersResult(successful=False, reason=refused)
+        if loop:
+            self._loop.configure(**loop)
         self._planner = SaccadePlanner(self._plant, config)
         return SetParametersResult(successful=True)
 

@@ -143,6 +143,15 @@ class TrialLoop:
         """Change :class:`LoopSettings` fields (checked); effective from the next decision."""
         self.settings = replace(self.settings, **changes)
 
+    def new_model(self, prior: MissPrior) -> None:
+        """The planner's model changed (a new calibration) between trials: ``prior`` (on the new models) replaces the
+        miss prior and the adaptation starts afresh, since both were learnt against the old model; the trial count,
+        the counts and the settings go on."""
+        if self._awaiting is not None:
+            raise RuntimeError("a saccade awaits its landing: change the model between trials")
+        self.prior, self.adaptation = prior, AimAdaptation()
+        self._landings, self._target, self._primary_miss_rad = [], None, math.nan
+
     @property
     def awaiting(self) -> Aim | None:
         """The saccade whose landing is awaited, or None."""

@@ -62,8 +62,8 @@ def gaze_msg(direction):
     return msg
 
 
-def set_parameter(probe, wait_for, name, value) -> bool:
-    """Set one parameter of the running planner through its set_parameters service."""
+def set_parameter(probe, wait_for, name, value):
+    """Set one parameter of the running planner through its set_parameters service; its SetParametersResult."""
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
 
@@ -75,14 +75,14 @@ def set_parameter(probe, wait_for, name, value) -> bool:
     future = client.call_async(SetParameters.Request(parameters=[Parameter(name=name, value=parameter_value)]))
     wait_for(future.done, TIMEOUT_S, f"the answer to setting {name}")
     probe.destroy_client(client)
-    return bool(future.result().results[0].successful)
+    return future.result().results[0]
 
 
 def values(status) -> dict:
     return {kv.key: kv.value for kv in status.values}
 
 
-def test_planner_node_plans_refuses_and_keeps_running(ros_run, probe, wait_for):
+def test_planner_node_plans_refuses_and_keeps_running(ros_run, probe, wait_for, tmp_path):
     node = ros_run("eye_controller", "saccade_planner")
     wait_for(lambda: probe.count_subscribers("eye/target_gaze") > 0 and probe.count_subscribers("eye/orientation") > 0,
              TIMEOUT_S, "the planner's subscriptions")
@@ -147,18 +147,18 @@ def test_planner_node_plans_refuses_and_keeps_running(ros_run, probe, wait_for):
     wait_for(lambda: "target refused (outside_workspace)" in node.output(), TIMEOUT_S, "the refusal in the log")
 
     # Parameters are validated when set at run time: a bad one is rejected, a good one taken.
-    assert set_parameter(probe, wait_for, "solver", "cplex") is False
-    assert set_parameter(probe, wait_for, "torsion_mode", "sideways") is False
-    assert set_parameter(probe, wait_for, "pulleys", "fixed") is False     # the routing is fixed at start
-    assert set_parameter(probe, wait_for, "weight_energy", 5.0) is True
-    assert set_parameter(probe, wait_for, "correction_threshold_rad", -0.1) is False   # outside its range
+    assert set_parameter(probe, wait_for, "solver", "cplex").successful is False
+    assert set_parameter(probe, wait_for, "torsion_mode", "sideways").successful is False
+    assert set_parameter(probe, wait_for, "pulleys", "fixed").successful is False     # the routing is fixed at start
+    assert set_parameter(probe, wait_for, "weight_energy", 5.0).successful is True
+    assert set_parameter(probe, wait_for, "correction_threshold_rad", -0.1).successful is False   # outside its range
     assert "dropped eye/target" in node.output()
 
     # The closed loop in real time: a landing 1° off the target, stamped after the plan's settling, gets one
     # corrective saccade to the corrected aim; with correction off, none, but adaptation learns.
     primary = np.array([1.0, 0.0, 0.0])
     for correct in (True, False):
-        assert set_parameter(probe, wait_for, "correction_enabled", correct) is True
+        assert set_parameter(probe, wait_for, "correction_enabled", correct).successful is True
         send_orientation()
         statuses, trajectories = len(probe.statuses), len(probe.trajectories)
         direction = np.array([1.0, -0.1, 0.05]) / np.linalg.norm([1.0, -0.1, 0.05])
@@ -197,4 +197,26 @@ def test_planner_node_plans_refuses_and_keeps_running(ros_run, probe, wait_for):
             assert len(probe.trajectories) == trajectories + 1
     probe.orientation_pub.publish(quaternion_msg([0.0, 0.0, 0.0, 0.0], check_s + 0.02))   # not a rotation: dropped
     wait_for(lambda: node.output().count("dropped eye/orientation") >= 1, TIMEOUT_S, "the bad landing logged")
+
+    # A new calibration between trials, without a restart: a physically impossible one is refused with its field
+    # named and the planner keeps its model; a good one is taken, and the next trial plans with it.
+    import yaml
+
+    from eye_description.calibration import write_calibration
+    from eye_plant_sim.robot import perturbed_robot
+
+    good, bad = tmp_path / "calibration.yaml", tmp_path / "negative_stiffness.yaml"
+    write_calibration(perturbed_robot(11)[0], good)
+    data = yaml.safe_load(good.read_text())
+    data["muscles"]["IR"]["stiffness"]["value"] = -10.0
+    bad.write_text(yaml.safe_dump(data))
+    refused = set_parameter(probe, wait_for, "calibration_file", str(bad))
+    assert refused.successful is False and "muscles.IR.stiffness" in refused.reason
+    assert set_parameter(probe, wait_for, "calibration_file", str(good)).successful is True
+    statuses = len(probe.statuses)
+    send_orientation()
+    probe.gaze_pub.publish(gaze_msg([1.0, 0.1, -0.05]))
+    wait_for(lambda: len(probe.statuses) > statuses, TIMEOUT_S, "a plan with the new calibration")
+    after = values(probe.statuses[statuses])
+    assert after["accepted"] == "true" and after["model"] == str(good) and int(after["trial"]) > int(plan["trial"])
     assert node.stop() == 0, node.output()

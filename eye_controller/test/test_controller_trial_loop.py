@@ -142,3 +142,21 @@ def test_a_corrective_aim_the_model_cannot_hold_goes_part_of_the_way(setup):
     loop.planned(loop.primary_aim(target))
     assert loop.landed(target * Rotation.from_rotvec(np.radians([0.0, 1.0, 0.0])), True).decision == "outside_workspace"
     assert loop.counts["corrective_refusals"] == 1
+
+
+def test_a_new_model_between_trials_forgets_what_was_learnt_against_the_old_one_and_goes_on_counting(setup):
+    """A new calibration (the node's calibration_file set at run time): the learnt aim and the miss prior's landings
+    were against the old model, so they go; the trials and counts go on; not while a saccade awaits its landing."""
+    planner, robot, _, rule, target = setup
+    loop = _loop(planner, LoopSettings(correct=False))
+    _trial(planner, robot, loop, target, rule.primary_orientation)
+    assert loop.adaptation.updates == 1 and loop.primary_aim(target).correction_rad > 0.0   # a 2° miss taught it
+    loop.planned(loop.primary_aim(target))
+    with pytest.raises(RuntimeError, match="between trials"):
+        loop.new_model(MissPrior.from_models(planner.plant))
+    loop.landed(target, settled=True)
+    trials, landings = loop.trials, loop.counts["landings"]
+    loop.new_model(MissPrior.from_models(planner.plant))
+    aim = loop.primary_aim(target)
+    assert aim.correction_rad == 0.0 and loop.adaptation.updates == 0
+    assert aim.trial == trials + 1 and loop.counts["landings"] == landings
