@@ -628,9 +628,10 @@ DEMO_CALIBRATION_MIN_POSTURES = 10
 DEMO_CALIBRATION_CAMERA_HZ = 20.0
 #: The bus cycle and the plant's lockstep tick while the demo calibrates, Hz (the sim profile's 200 Hz elsewhere):
 #: the schedule's holds and slow ramps need no faster command stream (the motors' own profile and PID run at their
-#: 1 kHz control period either way), and each lockstep tick is a round trip between the plant and the driver, so
-#: the schedule takes about half the wall time and the nodes about half the CPU (eye_bringup README).
-DEMO_CALIBRATION_CYCLE_HZ = 100.0
+#: 1 kHz control period either way, and a 0.1 rad/s approach moves 1.3 pulses a cycle), and each lockstep tick is a
+#: round trip between the plant and the driver, so the schedule takes a fraction of the wall time and of the nodes'
+#: CPU; the fit is the same as at 200 Hz (eye_bringup README, "After calibration").
+DEMO_CALIBRATION_CYCLE_HZ = 50.0
 
 
 def calibrate_mismatched(options: DemoOptions, log: Callable[[str], None]) -> dict:
