@@ -43,8 +43,9 @@ functions: :func:`eye_controller.targets.saccade_walk` and :mod:`eye_bringup.dem
    ``eye-calibrate-graph``'s conductor and fit on the sim graph whose plant is that robot, the currents from the
    fake bus and the orientations from the vision node; a demo-sized posture set, :data:`DEMO_CALIBRATION_POSTURES`,
    and the static fit alone); with ``--mismatch-calibration FILE`` a calibration made elsewhere stands in for it.
-   Then the same round runs once more on a graph whose planner plans with that calibration (its
-   ``calibration_file``): **after calibration**, correction and adaptation off. The summary line sets before,
+   Then the same round runs once more on the same graph, its planner given that calibration at run time (its
+   ``calibration_file``; the graph holds simulated time while the calibration is made): **after calibration**,
+   correction and adaptation off, in the same bag and report. The summary line sets before,
    adaptation and after calibration side by side.
 
 All graphs run in lockstep (:mod:`eye_plant_sim.lockstep`): the demo's conductor is a gate of
@@ -656,25 +657,24 @@ def calibrate_mismatched(options: DemoOptions, log: Callable[[str], None]) -> di
     return report
 
 
-def run_mismatched(options: DemoOptions, log: Callable[[str], None], calibration: Path | None = None) -> dict:
-    """The mismatched robot (module doc, 4.): with ``calibration``, the "after calibration" stage."""
+def run_mismatched(options: DemoOptions, log: Callable[[str], None],
+                   calibration: Callable[[], Path | None] | None = None) -> dict:
+    """The mismatched robot (module doc, 4.): the before and adaptation rounds, then, if ``calibration()`` gives a
+    calibration (it may wait for one being made: the graph holds simulated time meanwhile), the planner takes it as
+    its ``calibration_file`` and the "after calibration" round runs, all in one bag."""
     robot = mismatched_robot(options)
-    stage = "mismatched_calibrated" if calibration is not None else "mismatched"
-    bag = options.out / f"{stage}_bag"
+    bag = options.out / "mismatched_bag"
     planner = {"correction_enabled": False, "adaptation_enabled": False, **UNCERTAIN_MODEL_MARGINS}
-    if calibration is not None:
-        planner["calibration_file"] = str(calibration)
     minimum = PlantModels(load_description()).model.min_tension_n
-    profile = _profile(options, bag, {"recorder": {"metadata": ["profile=sim", f"experiment={stage}",
+    profile = _profile(options, bag, {"recorder": {"metadata": ["profile=sim", "experiment=mismatched",
                                                                 f"robot_file={robot}", f"min_tension_n={minimum:g}"]},
                                       "plant_sim": {"robot_file": str(robot), "camera_rate_hz": 0.0},
                                       "saccade_planner": planner}, exclude=("torsion_estimator",))
     targets = mismatch_targets(options.mismatch_gaze_deg)[:options.mismatch_targets]
-    rounds = [("before", False)] if calibration is not None else \
-        [("before", False)] + [("adaptation", True)] * options.mismatch_rounds
-    result = {"bag": str(bag), "robot_file": str(robot), "calibration_file": str(calibration) if calibration else None,
-              "refusals": {}, "phases": [name for name, _ in rounds]}
-    with GraphRunner(profile, log_dir=options.out / f"logs_{stage}", sink=lambda line: None) as runner:
+    rounds = [("before", False)] + [("adaptation", True)] * options.mismatch_rounds
+    result = {"bag": str(bag), "robot_file": str(robot), "calibration_file": None, "refusals": {},
+              "phases": [name for name, _ in rounds]}
+    with GraphRunner(profile, log_dir=options.out / "logs_mismatched", sink=lambda line: None) as runner:
         began = time.monotonic()
         conductor = Conductor(not options.real_time)
         try:
@@ -682,13 +682,22 @@ def run_mismatched(options: DemoOptions, log: Callable[[str], None], calibration
             conductor.wait_for_planner_state_readers()
             conductor.wait_for_graph()
             conductor.wait_for_planner()
-            log(f"{stage} graph up (plant: {robot.name}): {', '.join(runner.alive())}")
+            log(f"mismatched graph up (plant: {robot.name}): {', '.join(runner.alive())}")
+
+            def run_round(closed: bool, **parameters) -> None:
+                conductor.set_planner_parameters(correction_enabled=closed, adaptation_enabled=closed, **parameters)
+                for target in targets:
+                    _trial(conductor, target, result["refusals"])
+
             with _progress(len(rounds) * len(targets), "mismatched trials") as bar:
-                for name, closed in rounds:
-                    conductor.set_planner_parameters(correction_enabled=closed, adaptation_enabled=closed)
-                    for target in targets:
-                        _trial(conductor, target, result["refusals"])
-                        bar.update()
+                for _, closed in rounds:
+                    run_round(closed)
+                    bar.update(len(targets))
+            calibrated = calibration() if calibration is not None else None
+            if calibrated is not None:
+                result["calibration_file"] = str(calibrated)
+                run_round(False, calibration_file=str(calibrated))
+                result["phases"].append("after calibration")
             result["timing"] = graph_timing(runner, conductor, began)
             log(_timing_line(result["timing"]))
         finally:
@@ -818,49 +827,43 @@ def _run_and_analyse(run: Callable[[DemoOptions, Callable[[str], None]], dict], 
 def run_mismatched_segment(options: DemoOptions, domain_id: int, began: float) -> dict:
     """The mismatched robot's run and its analysis in DDS domain ``domain_id``; beside it, in a process and domain
     of its own (``domain_id + 2``), its calibration through DDS (:func:`calibrate_mismatched`), unless
-    ``options.mismatch_calibration`` gives one; then the "after calibration" run in ``domain_id + 1`` (module doc, 4.)."""
+    ``options.mismatch_calibration`` gives one, for the run's "after calibration" round (module doc, 4.)."""
     mismatched_robot(options)   # before the calibration's process reads it
-    calibration_file = options.mismatch_calibration
+    segment: dict = {}
     with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
         calibrating = (pool.submit(_run_in_domain, calibrate_mismatched, options, (domain_id + 2) % 233, began)
-                       if calibration_file is None and options.mismatch_calibrate else None)
-        segment = {"nominal_model": _run_and_analyse(run_mismatched, options, domain_id, began,
-                                                     "the mismatched robot's", "report_mismatched")}
-        if calibrating is not None:
+                       if options.mismatch_calibration is None and options.mismatch_calibrate else None)
+
+        def calibration() -> Path | None:
+            if calibrating is None:
+                return options.mismatch_calibration
             try:
                 segment["calibration"] = calibrating.result()
-                calibration_file = Path(segment["calibration"]["out"])
             except (CalibrationError, TimeoutError) as error:   # the demo's other figures still count
                 segment["calibration"] = {"converged": False, "error": str(error)}
-                _logger(began)(f"calibration through DDS FAILED, no after-calibration stage: {error}")
-    if calibration_file is not None:
-        segment["calibrated_model"] = _run_and_analyse(
-            functools.partial(run_mismatched, calibration=calibration_file), options, (domain_id + 1) % 233, began,
-            "the calibrated model's", "report_mismatched_calibrated")
-    runs = {key.split("_")[0]: segment[key]["analysis"]["sections"] for key in ("nominal_model", "calibrated_model")
-            if key in segment}
-    phases = {}
-    for sections in runs.values():
-        phases.update(sections["closed_loop"].get("phases", {}) if sections["closed_loop"]["status"] == "ok" else {})
-    segment["phases"] = phases
-    segment["summary"] = mismatch_summary_line(options.mismatch_seed, phases,
-                                               {model: sections["tension"] for model, sections in runs.items()},
+                _logger(began)(f"calibration through DDS FAILED, no after-calibration round: {error}")
+                return None
+            return Path(segment["calibration"]["out"])
+
+        segment["run"] = _run_and_analyse(functools.partial(run_mismatched, calibration=calibration), options,
+                                          domain_id, began, "the mismatched robot's", "report_mismatched")
+    sections = segment["run"]["analysis"]["sections"]
+    segment["phases"] = sections["closed_loop"].get("phases", {}) if sections["closed_loop"]["status"] == "ok" else {}
+    segment["summary"] = mismatch_summary_line(options.mismatch_seed, segment["phases"], sections["tension"],
                                                options.mismatch_targets, segment.get("calibration"))
     return segment
 
 
-def mismatch_summary_line(seed: int, phases: dict, tensions: dict[str, dict], targets: int,
-                          calibration: dict | None = None) -> str:
-    """The demo's summary line of the mismatched robot: each phase's primary and final miss side by side, each
-    model's slack samples (``tensions``: the analysis's tension section by model), and how ``calibration`` (the
+def mismatch_summary_line(seed: int, phases: dict, tension: dict, targets: int, calibration: dict | None = None) -> str:
+    """The demo's summary line of the mismatched robot: each phase's primary and final miss side by side, the run's
+    slack samples over every phase (``tension``: the analysis's tension section), and how ``calibration`` (the
     report of :func:`calibrate_mismatched`, if the demo calibrated) was made."""
     def one(name, phase):
         last_round = phase["primary_miss_per_trial_deg"][-targets:]
         return (f"{name} primary {phase['primary_miss_deg']['median']:.2f}"
                 + (f" (last round {np.median(last_round):.2f})" if name == "adaptation" else "")
                 + f", final {phase['final_miss_deg']['median']:.2f} / max {phase['final_miss_deg']['max']:.2f}")
-    slack = ", ".join(f"{model} model {tension['slack_samples'] if tension.get('status') == 'ok' else 'absent'}"
-                      for model, tension in tensions.items())
+    slack = tension["slack_samples"] if tension.get("status") == "ok" else "absent"
     made = ("" if calibration is None else
             f"; calibration through DDS failed: {calibration['error']}" if not calibration["converged"] else
             f"; calibrated through DDS: {calibration['postures']['fit']} postures fitted in "
@@ -868,7 +871,7 @@ def mismatch_summary_line(seed: int, phases: dict, tensions: dict[str, dict], ta
             f"{calibration['held_out_residuals']['calibrated']['vision_rms_deg']:.3f} deg RMS (nominal "
             f"{calibration['held_out_residuals']['nominal']['vision_rms_deg']:.3f})")
     return (f"mismatched robot (eye-sim perturb --seed {seed}), miss median deg: "
-            + "; ".join(one(name, phase) for name, phase in phases.items()) + f"; slack samples: {slack}{made}")
+            + "; ".join(one(name, phase) for name, phase in phases.items()) + f"; slack samples, every phase: {slack}{made}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -949,8 +952,7 @@ def main(argv: list[str] | None = None) -> int:
 
     (options.out / "demo.json").write_text(json.dumps(jsonable(document), indent=1))
     print()
-    runs = [six_cable, nori] + ([] if mismatched is None else
-                                [run for key, run in mismatched.items() if key.endswith("_model")])
+    runs = [six_cable, nori] + ([] if mismatched is None else [mismatched["run"]])
     bags = [run["bag"] for run in runs]
     if mismatched is not None and "bag" in mismatched.get("calibration", {}):
         bags.append(mismatched["calibration"]["bag"])     # the calibration's, through DDS

@@ -39,25 +39,25 @@ def test_the_demos_posture_set_brackets_its_targets_and_goes_to_the_driver_whole
 
 
 def test_the_mismatched_robots_line_sets_before_adaptation_and_after_calibration_side_by_side():
-    """eye-demo's ninth summary line (issue 11): each phase's primary and final miss, each model's slack, how the
-    calibration through DDS was made, or that it failed (the demo's other figures stand)."""
+    """eye-demo's ninth summary line (issue 11): each phase's primary and final miss, the slack over every phase, how
+    the calibration through DDS was made, or that it failed (the demo's other figures stand)."""
     def phase(primary, final, final_max, trials=4):
         return {"primary_miss_deg": {"median": primary}, "final_miss_deg": {"median": final, "max": final_max},
                 "primary_miss_per_trial_deg": [primary] * trials}
 
     phases = {"before": phase(1.26, 1.26, 2.31, 2), "adaptation": phase(0.92, 0.08, 0.24),
               "before, after calibration": phase(0.05, 0.05, 0.09, 2)}
-    tensions = {"nominal": {"status": "ok", "slack_samples": 0}, "calibrated": {"status": "ok", "slack_samples": 3}}
+    tension = {"status": "ok", "slack_samples": 3}
     calibration = {"converged": True, "postures": {"fit": 15}, "robot_time_s": 21.5,
                    "held_out_residuals": {"calibrated": {"vision_rms_deg": 0.037}, "nominal": {"vision_rms_deg": 0.791}}}
-    line = mismatch_summary_line(1, phases, tensions, 2, calibration)
+    line = mismatch_summary_line(1, phases, tension, 2, calibration)
     parts = [line.index(text) for text in ("before primary 1.26, final 1.26 / max 2.31",
                                            "adaptation primary 0.92 (last round 0.92), final 0.08 / max 0.24",
                                            "before, after calibration primary 0.05, final 0.05 / max 0.09",
-                                           "slack samples: nominal model 0, calibrated model 3",
+                                           "slack samples, every phase: 3",
                                            "15 postures fitted in 21.5 s of robot time, static fit")]
     assert parts == sorted(parts)
-    failed = mismatch_summary_line(1, dict(list(phases.items())[:2]), {"nominal": tensions["nominal"]}, 2,
+    failed = mismatch_summary_line(1, dict(list(phases.items())[:2]), tension, 2,
                                    {"converged": False, "error": "only 4 settled postures to fit"})
     assert failed.endswith("calibration through DDS failed: only 4 settled postures to fit")
     assert "after calibration" not in failed
