@@ -259,7 +259,7 @@ def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pair
         prepared = []
         for start, start_eq, direction in pairs[first:first + block]:
             target = planner.config.torsion.target(direction, start=start)
-            aim = target if adaptation is None else adaptation.feasible_aim(target, feasible)[0]
+            aim = target if adaptation is None else adaptation.feasible_aim(target, feasible, prior)[0]
             plan = planner.plan(aim, start, start_eq)
             if not plan.accepted:
                 refusals[plan.reason] = refusals.get(plan.reason, 0) + 1
@@ -303,8 +303,7 @@ def closed_loop_batch(args, planner: SaccadePlanner, plant: NonlinearPlant, pair
             runs.append(saccade_run(planner, replace(plan, target=target), cut[index]))
             if adaptation is not None and plausible(target, final[index]):
                 landings = [(aim, landed[index])] + ([(corrective.target, final[index])] if corrective else [])
-                adaptation.update(target, prior.aim(target, landings))
-                prior.learn(landings)
+                adaptation.learn(target, landings, prior)
             faults += not plausible(target, landed[index])
             trials.append({"primary_error_rad": miss_rad(target, landed[index]),
                            "final_error_rad": miss_rad(target, final[index]), "corrected": corrective is not None})

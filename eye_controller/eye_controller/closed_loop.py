@@ -34,18 +34,20 @@ are that aim's equilibrium) to the corrected aim, as humans make a corrective sa
 undershoot. Where the model cannot hold the corrected aim without slack, the corrective saccade goes
 part of the way (:func:`pulled_back`: the longest part of the aim step that the model holds).
 
-**Adaptation** (:class:`AimAdaptation`). A smooth, bounded correction of the aim over the
-workspace, learnt from every trial: a normalised Gaussian radial-basis-function network over
-the target's gaze direction (Fick angles; centres every ``spacing_deg``, width ``width_deg``)
-whose output is the rotation vector ``c`` of the aim ``A = T exp(c^)``. After each trial it moves
-toward the correction the trial measured, ``c* = log(T⁻¹ A*)`` with ``A*`` the corrected aim that
-the trial's landings explain (:meth:`MissPrior.aim`), by the normalised least-mean-squares (delta) rule with gain
-``rate``; each weight is clipped to ``max_correction_rad``, so the correction is bounded
-everywhere. This is the error-driven gain adaptation that the McLaughlin double-step paradigm
-reveals in humans (the saccade adapts to a consistent post-saccadic error over tens of trials),
-here over the whole workspace instead of one gain. An aim outside the model's workspace is
-pulled back toward the target (:meth:`AimAdaptation.feasible_aim`), so the planner never has to
-hold a command its model cannot hold without slack.
+**Adaptation** (:class:`AimAdaptation`). Two parts, both learnt from every ended trial. The miss prior's
+posterior (above) is a model of the whole robot: a primary saccade aims at the aim it says lands on the target
+(:meth:`MissPrior.predicted_aim`), so a target in a region no trial has visited yet still gains from what the
+landings elsewhere showed. What one ``z`` for the whole workspace cannot explain (the first-order model's error) a
+smooth, bounded correction over the workspace learns: a normalised Gaussian radial-basis-function network over the
+target's gaze direction (Fick angles; centres every ``spacing_deg``, width ``width_deg``) whose output is the
+rotation vector ``c`` of the orientation ``T exp(c^)`` the primary aims to land on through the posterior. After
+each trial it moves toward ``c* = −r``, ``r`` the part of the last landing's miss the updated posterior leaves
+unexplained (:meth:`MissPrior.unexplained`), by the normalised least-mean-squares (delta) rule with gain ``rate``;
+each weight is clipped to ``max_correction_rad``, so the correction is bounded everywhere. This is the error-driven
+gain adaptation that the McLaughlin double-step paradigm reveals in humans (the saccade adapts to a consistent
+post-saccadic error over tens of trials), here over the whole workspace instead of one gain. An aim outside the
+model's workspace is pulled back toward the target (:meth:`AimAdaptation.feasible_aim`), so the planner never has
+to hold a command its model cannot hold without slack.
 """
 
 from __future__ import annotations
@@ -163,10 +165,14 @@ class AimAdaptation:
     def aim(self, target: Rotation) -> Rotation:
         return target * Rotation.from_rotvec(self.correction(target))
 
-    def feasible_aim(self, target: Rotation, feasible, bisections: int = 4) -> tuple[Rotation, float]:
-        """The corrected aim, pulled back toward the target until ``feasible(aim)`` (:func:`pulled_back`);
-        returns the aim and the fraction of the correction kept (0: the target itself)."""
-        return pulled_back(target, self.aim(target), feasible, bisections)
+    def feasible_aim(self, target: Rotation, feasible, prior: "MissPrior | None" = None,
+                     bisections: int = 4) -> tuple[Rotation, float]:
+        """The adapted aim (module doc): the aim that the ``prior``'s learnt posterior says lands on the network's
+        ``T exp(c(T)^)`` (:meth:`MissPrior.predicted_aim`; without a prior, that orientation itself), pulled back
+        toward the target until ``feasible(aim)`` (:func:`pulled_back`); returns the aim and the fraction of the
+        correction kept (0: the target itself)."""
+        aim = self.aim(target) if prior is None else prior.predicted_aim(self.aim(target))
+        return pulled_back(target, aim, feasible, bisections)
 
     def update(self, target: Rotation, wanted_aim: Rotation) -> None:
         """Move the correction at ``target`` toward ``log(T⁻¹ A*)`` (normalised LMS), weights clipped."""
@@ -177,6 +183,14 @@ class AimAdaptation:
         norms = np.linalg.norm(self.weights, axis=1, keepdims=True)
         self.weights *= np.minimum(1.0, self.config.max_correction_rad / np.maximum(norms, 1e-300))
         self.updates += 1
+
+    def learn(self, target: Rotation, landings, prior: "MissPrior") -> None:
+        """An ended trial to ``target`` with ``landings`` [(aim, landed)] (module doc): they join the ``prior``'s
+        posterior (:meth:`MissPrior.learn`), and the network moves toward the shift of the target that cancels
+        what the posterior leaves unexplained at the last landing (:meth:`MissPrior.unexplained`, ``r``):
+        ``T exp(−r^)``, whose aim through the posterior then lands on ``T``."""
+        prior.learn(landings)
+        self.update(target, target * Rotation.from_rotvec(-prior.unexplained(*landings[-1])))
 
     def summary(self) -> dict:
         norms = np.linalg.norm(self.weights, axis=1)
@@ -194,6 +208,12 @@ LANDING_NOISE_RAD = math.radians(0.1)
 #: ``z`` for the whole workspace leaves the linearisation's error at each aim. Tuned value: chosen over 0.3° and 1°
 #: on the forward statics of robots ``eye-sim perturb --seed 11, 12, 13``, not on the robots the README reports.
 LEARNT_LANDING_NOISE_RAD = math.radians(0.3)
+#: The farthest :meth:`MissPrior.aim` moves an aim, per radian of the miss it starts from: the landing moves by
+#: ``J δ`` when the aim moves by ``δ``, and ``J``'s smallest singular value was 0.63 (a secant of the landing map
+#: learnt on ``eye-sim perturb --seed 1…5``, README), so cancelling a miss ``m`` needs at most ``m / 0.63 ≈ 1.6 m``;
+#: 2 leaves room. A root farther away is the first-order model's artefact (measured: a 0.46° miss whose fixed point
+#: lay 4.4° away, on ``--seed 2``'s forward statics).
+STEP_PER_MISS = 2.0
 
 
 class MissPrior:
@@ -256,28 +276,53 @@ class MissPrior:
         self.learnt += len(landings)
 
     def summary(self) -> dict:
-        deviations = (np.zeros(0) if self.information is None
-                      else np.linalg.solve(self.information, self.evidence))
+        deviations = self.deviations() if self.information is not None else np.zeros(0)
         return {"method": "first-order miss over the model's stated uncertainty (uncertainty screen), Gaussian "
                           "posterior of its deviations from the landings",
                 "landings_learnt": self.learnt, "deviations": len(deviations),
                 "largest_deviation_sigma": float(np.max(np.abs(deviations))) if len(deviations) else 0.0}
 
+    def deviations(self) -> np.ndarray | None:
+        """The posterior mean of the deviations ``z`` (P,) from the learnt landings alone, None before the first."""
+        return None if self.information is None else np.linalg.solve(self.information, self.evidence)
+
     def aim(self, target: Rotation, landings) -> Rotation:
         """The aim that lands on ``target`` as ``landings`` [(aim, landed)] explain the robot: the root of
         ``g(A) = log(T⁻¹ A exp(M(A) z))`` by Broyden's method from the last aim with ``J = I`` (its first step is
         ``T L⁻¹ A``), to ``tolerance_rad`` or ``iterations`` steps, or the first iterate where the model has no
-        equilibrium."""
-        deviations = self.explain(landings)
+        equilibrium; within :data:`STEP_PER_MISS` times the first miss ``|g|`` of the last aim (an iterate beyond is cut
+        back to that distance)."""
+        return self._fixed_point(target, self.explain(landings), landings[-1][0])
 
+    def predicted_aim(self, target: Rotation) -> Rotation:
+        """The aim that lands on ``target`` as the learnt landings alone explain the robot (the root of :meth:`aim`'s
+        ``g`` with the posterior mean, from ``target``): a primary saccade's aim before it lands; ``target`` itself
+        before the first landing is learnt."""
+        deviations = self.deviations()
+        return target if deviations is None else self._fixed_point(target, deviations, target)
+
+    def unexplained(self, aim: Rotation, landed: Rotation) -> np.ndarray:
+        """The part of a landing's miss that the learnt posterior does not explain: ``log((A exp(M(A) z))⁻¹ L)``,
+        rad (body frame of the predicted rest); the whole miss ``log(A⁻¹ L)`` before the first landing is learnt."""
+        deviations, moved = self.deviations(), self.displacements(aim)
+        predicted = aim if deviations is None or moved is None else aim * Rotation.from_rotvec(deviations @ moved)
+        return (predicted.inv() * landed).as_rotvec()
+
+    def _fixed_point(self, target: Rotation, deviations: np.ndarray, aim: Rotation) -> Rotation:
         def residual(aim, moved):
             return (target.inv() * aim * Rotation.from_rotvec(deviations @ moved)).as_rotvec()
 
-        aim = landings[-1][0]
-        wrong, jacobian = residual(aim, self.displacements(aim)), np.eye(3)
+        moved = self.displacements(aim)
+        if moved is None:
+            return aim
+        start, wrong, jacobian = aim, residual(aim, moved), np.eye(3)
+        reach = STEP_PER_MISS * float(np.linalg.norm(wrong))
         for _ in range(self.iterations):
             step = -np.linalg.solve(jacobian, wrong)
             aim = aim * Rotation.from_rotvec(step)
+            away = (start.inv() * aim).as_rotvec()
+            if np.linalg.norm(away) > reach:                   # beyond what the miss can ask: cut to the reach
+                return start * Rotation.from_rotvec(away * reach / np.linalg.norm(away))
             moved = self.displacements(aim)
             if moved is None:
                 break

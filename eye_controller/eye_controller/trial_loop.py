@@ -5,8 +5,8 @@ saccade to each target, and after it has settled, a look at where the eye landed
 holds what it decides, on the mechanisms of :mod:`eye_controller.closed_loop`:
 
 1. :meth:`TrialLoop.primary_aim`: a new trial. Its aim is the target itself, or, with adaptation
-   on, the adapted aim :meth:`~eye_controller.closed_loop.AimAdaptation.feasible_aim` (pulled back
-   toward the target until the model holds it without slack). A trial still waiting for a landing
+   on, the adapted aim :meth:`~eye_controller.closed_loop.AimAdaptation.feasible_aim` (through the miss
+   prior's learnt posterior, pulled back toward the target until the model holds it without slack). A trial still waiting for a landing
    is given up (``superseded``).
 2. :meth:`TrialLoop.landed`: the measured orientation when the saccade has settled (the node
    looks :attr:`LoopSettings.settle_s` after the plan's last command, on message stamps), and
@@ -19,9 +19,9 @@ holds what it decides, on the mechanisms of :mod:`eye_controller.closed_loop`:
    of the way there where the model cannot hold it, from the aim the motors hold. After a corrective
    saccade the trial ends: at most one per trial. The same rules as ``eye-plan batch --correct --adapt``.
 3. When a trial ends (its last landing, or a corrective saccade that could not be planned,
-   :meth:`TrialLoop.corrective_refused`), adaptation, when on, learns from its landings: the network
-   moves toward the aim that the trial's landings explain (normalised LMS), and they join the miss
-   prior's posterior (:meth:`~eye_controller.closed_loop.MissPrior.learn`). A landing that was
+   :meth:`TrialLoop.corrective_refused`), adaptation, when on, learns from its landings
+   (:meth:`~eye_controller.closed_loop.AimAdaptation.learn`): they join the miss prior's posterior, and the
+   network moves toward what that posterior leaves unexplained (normalised LMS). A landing that was
    not still or not held, or a miss beyond the plausible (a fault: a slack cable, an eye that escaped), is
    neither corrected nor learnt from.
 
@@ -154,7 +154,7 @@ class TrialLoop:
         if self._awaiting is not None:
             self.counts["superseded"] += 1
         self.trials += 1
-        aim, kept = (self.adaptation.feasible_aim(target, self.feasible) if self.settings.adapt and adaptable
+        aim, kept = (self.adaptation.feasible_aim(target, self.feasible, self.prior) if self.settings.adapt and adaptable
                      else (target, 1.0))
         self._awaiting = None
         return Aim(self.trials, "primary", target, aim, miss_rad(target, aim), kept)
@@ -215,6 +215,5 @@ class TrialLoop:
     def _learn(self) -> bool:
         if not (self.settings.adapt and self._landings):
             return False
-        self.adaptation.update(self._target, self.prior.aim(self._target, self._landings))
-        self.prior.learn(self._landings)
+        self.adaptation.learn(self._target, self._landings, self.prior)
         return True

@@ -190,3 +190,45 @@ def test_a_corrective_aim_the_model_cannot_hold_is_pulled_back_part_of_the_way()
     partial, kept = corrective_aim(aim, aim, landed, prior, near)
     assert kept == 0.5625 and math.degrees(miss_rad(aim, partial)) == pytest.approx(1.125, abs=1e-6)   # to 1/16
     assert corrective_aim(aim, aim, landed, prior, lambda a: False)[1] == 0.0
+
+
+def test_primaries_aimed_through_the_learnt_posterior_land_on_targets_the_network_has_not_seen():
+    """The robot of the varying-miss test plus a constant miss that no ``z`` explains: trained on targets to the
+    left only, the network alone does not reach targets to the right (its basis functions there are untrained); aimed
+    through the prior's posterior it does, and repeated trials to one target cancel the part the posterior leaves
+    (the network learns what it does not explain)."""
+    from eye_controller.closed_loop import MissPrior
+
+    truth, unexplained = np.array([0.8, -1.2, 0.6]), Rotation.from_rotvec(np.radians([0.0, 0.15, -0.1]))
+
+    def displacements(aim):
+        h, v, _ = aim.as_euler("ZYX")
+        return np.radians([[1.0 + 25.0 * h, 0.1, 0.0], [0.0, 1.0 + 12.0 * v, 0.2], [0.3, 0.0, 1.0 + 30.0 * h]]).T
+
+    def robot(aim):
+        return aim * Rotation.from_rotvec(truth @ displacements(aim)) * unexplained
+
+    rng = np.random.default_rng(5)
+    left = [orientation_from_angles(*np.radians([rng.uniform(-20.0, -10.0), rng.uniform(-10.0, 10.0), 0.0]))
+            for _ in range(15)]
+    right = [orientation_from_angles(*np.radians([rng.uniform(10.0, 20.0), rng.uniform(-10.0, 10.0), 0.0]))
+             for _ in range(5)]
+    alone, through, prior = AimAdaptation(), AimAdaptation(), MissPrior(displacements)
+    assert prior.predicted_aim(right[0]) is right[0]                     # nothing learnt: the target itself
+    for target in left:
+        aim = alone.aim(target)
+        alone.update(target, corrected_aim(target, aim, robot(aim)))
+        aim = through.feasible_aim(target, lambda a: True, prior)[0]
+        through.learn(target, [(aim, robot(aim))], prior)
+    assert prior.learnt == 15 and through.updates == 15
+
+    def miss_deg(adaptation, target, with_prior):
+        return math.degrees(miss_rad(target, robot(adaptation.feasible_aim(target, lambda a: True, with_prior)[0])))
+    assert min(miss_deg(alone, target, None) for target in right) > 1.0
+    assert max(miss_deg(through, target, prior) for target in right) < 0.3
+    target = right[0]
+    for _ in range(6):
+        aim = through.feasible_aim(target, lambda a: True, prior)[0]
+        through.learn(target, [(aim, robot(aim))], prior)
+    assert miss_deg(through, target, prior) < 0.02
+
