@@ -47,7 +47,9 @@ each weight is clipped to ``max_correction_rad``, so the correction is bounded e
 gain adaptation that the McLaughlin double-step paradigm reveals in humans (the saccade adapts to a consistent
 post-saccadic error over tens of trials), here over the whole workspace instead of one gain. An aim outside the
 model's workspace is pulled back toward the target (:meth:`AimAdaptation.feasible_aim`), so the planner never has
-to hold a command its model cannot hold without slack.
+to hold a command its model cannot hold without slack. The landings also teach the uncertainty screen
+(:meth:`eye_controller.plant_models.PlantModels.learnt_deviations`): an aim the prior's tolerances refuse passes
+where the learnt robot holds it within the same ``z`` standard deviations of its posterior.
 """
 
 from __future__ import annotations
@@ -226,7 +228,7 @@ class MissPrior:
 
     def __init__(self, displacements, noise_rad: float = LANDING_NOISE_RAD,
                  learnt_noise_rad: float = LEARNT_LANDING_NOISE_RAD, iterations: int = 6,
-                 tolerance_rad: float = math.radians(0.005)):
+                 tolerance_rad: float = math.radians(0.005), on_learnt=None):
         if not (noise_rad > 0 and learnt_noise_rad > 0 and iterations >= 1 and tolerance_rad > 0):
             raise ValueError(f"miss prior settings out of range: noise {noise_rad}, learnt noise {learnt_noise_rad}, "
                              f"iterations {iterations}, tolerance {tolerance_rad}")
@@ -236,6 +238,8 @@ class MissPrior:
         self.information: np.ndarray | None = None
         self.evidence: np.ndarray | None = None
         self.learnt = 0
+        #: Called with the posterior's mean and covariance after each :meth:`learn` (None: nobody).
+        self.on_learnt = on_learnt
 
     @classmethod
     def from_models(cls, models, **settings) -> "MissPrior":
@@ -249,7 +253,7 @@ class MissPrior:
                 return None
             return screen.displacements(equilibrium.rotation.as_matrix(), equilibrium.spindle_rad,
                                         equilibrium.tensions_n)
-        return cls(displacements, **settings)
+        return cls(displacements, on_learnt=models.learnt_deviations, **settings)
 
     def _stacked(self, landings) -> tuple[np.ndarray, np.ndarray]:
         """``M`` (3N, P) and the misses ``m = log(A⁻¹ L)`` (3N,) of ``landings`` [(aim, landed)]."""
@@ -274,6 +278,8 @@ class MissPrior:
         self.information += weight * stacked.T @ stacked
         self.evidence += weight * stacked.T @ misses
         self.learnt += len(landings)
+        if self.on_learnt is not None:
+            self.on_learnt(self.deviations(), np.linalg.inv(self.information))
 
     def summary(self) -> dict:
         deviations = self.deviations() if self.information is not None else np.zeros(0)

@@ -167,12 +167,22 @@ class PlantModels:
             return HeldEquilibrium(False, "motor limits: the goal position that holds a loaded spindle here is "
                                    "beyond the position limits", rotation, nan, nan, nan, static)
         if self.screen is not None and check_stability:
-            spread = self.screen.spread(static.rotation, static.spindle_rad, static.tensions_n)
-            safe, reason = spread.passes(self.model.min_tension_n, self.uncertainty_z)
-            if not safe:
+            # The prior's verdict, or the learnt robot's where landings have shown it (learnt_deviations).
+            verdicts = [spread.passes(self.model.min_tension_n, self.uncertainty_z)
+                        for spread in self.screen.spreads(static.rotation, static.spindle_rad, static.tensions_n)]
+            if not any(safe for safe, _ in verdicts):
+                reason = verdicts[0][1] + ("" if len(verdicts) == 1 else f"; learnt robot: {verdicts[1][1]}")
                 nan = np.full(self.n_motors, np.nan)
                 return HeldEquilibrium(False, reason, rotation, nan, nan, nan, static)
         return HeldEquilibrium(True, "", rotation, static.spindle_rad, command, static.tensions_n, static)
+
+    def learnt_deviations(self, mean: np.ndarray, covariance: np.ndarray) -> None:
+        """The robot's deviations from the model as landings have shown them (:meth:`UncertaintyScreen.learnt`): from
+        now on the screen, if any, passes an equilibrium that either the prior or that robot's ``N(mean, covariance)``
+        holds within ``uncertainty_z`` standard deviations (the cached equilibria are forgotten)."""
+        if self.screen is not None:
+            self.screen.learnt(mean, covariance)
+            self._equilibria.clear()
 
     def operating_point(self, equilibrium: HeldEquilibrium, model: EyeModel | None = None) -> OperatingPoint:
         """The linear model about ``equilibrium``: the model's own, or ``model``'s (the same statics, e.g.

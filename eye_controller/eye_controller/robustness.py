@@ -86,6 +86,14 @@ class UncertaintyScreen:
         self.perturbed = [EyeModel.from_description(apply_calibration(nominal, moved), path=path)
                           for label, moved in one_sigma_perturbations(overlay)
                           if label.split(".")[-1].split("[")[0] in STATICS_QUANTITIES]
+        #: The deviations' distribution in standard deviations of the stated uncertainty: None for the prior
+        #: ``N(0, I)``, else the mean (P,) and covariance (P, P) that :meth:`learnt` set.
+        self.deviations: tuple[np.ndarray, np.ndarray] | None = None
+
+    def learnt(self, mean: np.ndarray, covariance: np.ndarray) -> None:
+        """The robot's deviations as landings have shown them, ``N(mean, covariance)`` (in standard deviations of the
+        stated uncertainty, the order of :meth:`displacements`): :meth:`spreads` adds their spread."""
+        self.deviations = (np.asarray(mean, dtype=float), np.asarray(covariance, dtype=float))
 
     def displacements(self, rotation: np.ndarray, spindle_rad: np.ndarray, tensions_n: np.ndarray) -> np.ndarray:
         """The rest's displacement ``δη = K⁻¹ δτ`` (rad, body frame) for each quantity moved by one standard
@@ -100,8 +108,21 @@ class UncertaintyScreen:
             tensions.append(tension)
         return np.array(moved), tensions
 
-    def spread(self, rotation: np.ndarray, spindle_rad: np.ndarray, tensions_n: np.ndarray) -> Spread:
-        """At the model's rest ``rotation`` (3, 3) with spindles ``spindle_rad`` and ``tensions_n`` (module doc)."""
+    def spread(self, rotation: np.ndarray, spindle_rad: np.ndarray, tensions_n: np.ndarray,
+               deviations: tuple[np.ndarray, np.ndarray] | None = None) -> Spread:
+        """At the model's rest ``rotation`` (3, 3) with spindles ``spindle_rad`` and ``tensions_n`` (module doc): over
+        the prior ``N(0, I)`` of the deviations, or over ``deviations`` (mean, covariance), centred then on the
+        tensions and stiffness that robot has to first order."""
+        return _spread(*self._changes(rotation, spindle_rad, tensions_n), deviations)
+
+    def spreads(self, rotation: np.ndarray, spindle_rad: np.ndarray, tensions_n: np.ndarray) -> list[Spread]:
+        """:meth:`spread` over the prior, and over the learnt :attr:`deviations` where :meth:`learnt` set them."""
+        changes = self._changes(rotation, spindle_rad, tensions_n)
+        return [_spread(*changes, None)] + ([] if self.deviations is None else [_spread(*changes, self.deviations)])
+
+    def _changes(self, rotation, spindle_rad, tensions_n):
+        """The tensions (6,) and their changes (P, 6), N, the smallest stiffness and its changes (P,), N·m/rad, for
+        each quantity moved by one standard deviation (module doc)."""
         _, _, (d_t_d_eta, _) = torque_jacobians(self.model, rotation, tensions_n)
         rest_stiffness = stiffness(self.model, rotation, tensions_n)
         smallest = float(np.linalg.eigvalsh(rest_stiffness)[0])
@@ -111,8 +132,16 @@ class UncertaintyScreen:
             there = rotation @ so3.exp(moved)
             moved_stiffness = stiffness(model, there, model.tensions(there, spindle_rad))
             d_smallest.append(float(np.linalg.eigvalsh(moved_stiffness)[0]) - smallest)
-        return Spread(np.asarray(tensions_n, dtype=float), np.sqrt(np.sum(np.square(d_tensions), axis=0)), smallest,
+        return np.asarray(tensions_n, dtype=float), np.array(d_tensions), smallest, np.array(d_smallest)
+
+
+def _spread(tensions, d_tensions, smallest, d_smallest, deviations) -> Spread:
+    if deviations is None:
+        return Spread(tensions, np.sqrt(np.sum(np.square(d_tensions), axis=0)), smallest,
                       float(np.sqrt(np.sum(np.square(d_smallest)))))
+    mean, covariance = deviations
+    return Spread(tensions + mean @ d_tensions, np.sqrt(np.einsum("pi,pq,qi->i", d_tensions, covariance, d_tensions)),
+                  smallest + float(mean @ d_smallest), float(np.sqrt(d_smallest @ covariance @ d_smallest)))
 
 
 def _overlay(description: EyeDescription):

@@ -9,8 +9,9 @@ from scipy.spatial.transform import Rotation
 from eye_controller.closed_loop import (PLAUSIBLE_MISS_RAD, AdaptationConfig, AimAdaptation, corrected_aim, miss_rad,
                                        needs_correction, plausible)
 from eye_controller.plant_models import PlantModels
-from eye_controller.robustness import UncertaintyScreen
-from eye_description.calibration import apply_calibration, nominal_calibration
+from eye_controller.robustness import STATICS_QUANTITIES, UncertaintyScreen
+from eye_description.calibration import apply_calibration, nominal_calibration, one_sigma_perturbations
+from eye_description.frames import MUSCLES
 from eye_description.description import load_description
 from eye_plant_sim.dynamics import EyeModel
 from eye_plant_sim.statics import orientation_from_angles, rest_orientation
@@ -232,3 +233,33 @@ def test_primaries_aimed_through_the_learnt_posterior_land_on_targets_the_networ
         through.learn(target, [(aim, robot(aim))], prior)
     assert miss_deg(through, target, prior) < 0.02
 
+
+def test_a_screen_that_learnt_the_robot_passes_what_that_robot_holds_and_refuses_what_it_cannot(description):
+    """The uncertainty screen against a learnt posterior of the deviations (``PlantModels.learnt_deviations``): at an
+    equilibrium the prior's 2.5 σ refuses (the LR's edge), a posterior centred on a robot whose LR zero offset is
+    2 σ off one way passes it, the other way refuses it; the exact forward statics of those two robots, holding the
+    model's commands, agree: the first keeps the LR taut with room, the second leaves it lower."""
+    models = PlantModels(description, uncertainty_z=2.5)
+    edge = orientation_from_angles(np.radians(20.0), np.radians(-20.0))
+    assert not models.equilibrium(edge).feasible
+    held = PlantModels(description).equilibrium(edge)
+    labels = [label for label, _ in one_sigma_perturbations(nominal_calibration(description))
+              if label.split(".")[-1].split("[")[0] in STATICS_QUANTITIES]
+    quantity, lr = labels.index("muscles.LR.spindle_zero_offset"), MUSCLES.index("LR")
+    prior = nominal_calibration(description)
+    verdicts, tensions = [], []
+    for sign in (1.0, -1.0):
+        mean = np.zeros(len(labels))
+        mean[quantity] = 2.0 * sign                            # 2 σ off in that quantity, known to 0.1 σ
+        models.learnt_deviations(mean, 0.01 * np.eye(len(labels)))
+        verdicts.append(models.equilibrium(edge).feasible)
+        offsets = np.zeros(6)
+        offsets[lr] = 2.0 * sign * prior.uncertainties["muscles.spindle_zero_offset"][lr]
+        robot = EyeModel.from_description(apply_calibration(description, prior.replaced(
+            {"muscles.spindle_zero_offset": offsets})))
+        rest, converged = rest_orientation(robot, held.spindle_rad[None], held.rotation.as_matrix()[None])
+        assert converged[0]
+        tensions.append(robot.tensions(rest[0], held.spindle_rad)[lr])
+    assert sorted(verdicts) == [False, True]
+    passed, refused = tensions[verdicts.index(True)], tensions[verdicts.index(False)]
+    assert passed > held.tensions_n[lr] > refused
