@@ -6,8 +6,8 @@ holds what it decides, on the mechanisms of :mod:`eye_controller.closed_loop`:
 
 1. :meth:`TrialLoop.primary_aim`: a new trial. Its aim is the target itself, or, with adaptation
    on, the adapted aim :meth:`~eye_controller.closed_loop.AimAdaptation.feasible_aim` (through the miss
-   prior's learnt posterior, pulled back toward the target until the model holds it without slack). A trial still waiting for a landing
-   is given up (``superseded``).
+   prior's learnt posterior, pulled back toward the target until the model holds it without slack). A
+   trial still waiting for a landing is given up (``superseded``).
 2. :meth:`TrialLoop.landed`: the measured orientation when the saccade has settled (the node
    looks :attr:`LoopSettings.settle_s` after the plan's last command, on message stamps), and
    whether the eye was still then (it turned less than :data:`SETTLED_ANGLE_RAD` over the last
@@ -154,8 +154,8 @@ class TrialLoop:
         if self._awaiting is not None:
             self.counts["superseded"] += 1
         self.trials += 1
-        aim, kept = (self.adaptation.feasible_aim(target, self.feasible, self.prior) if self.settings.adapt and adaptable
-                     else (target, 1.0))
+        aim, kept = (self.adaptation.feasible_aim(target, self.feasible, self.prior)
+                     if self.settings.adapt and adaptable else (target, 1.0))
         self._awaiting = None
         return Aim(self.trials, "primary", target, aim, miss_rad(target, aim), kept)
 
