@@ -368,8 +368,12 @@ class PlantSimNode(Node):
         if waiting is not None and waiting[1] > STALL_ERROR_S and wall - self._stall_logged_s > STALL_ERROR_S:
             self._stall_logged_s = wall
             # As in the diagnostics: a gate (an experiment script) may hold time on purpose; a missing input may not.
-            log = self.get_logger().warning if cause in lockstep.gates else self.get_logger().error
-            log(f"lockstep: the step to t = {lockstep.next_ns * 1e-9:.3f} s has waited {waiting[1]:.1f} s for {cause}")
+            # (Two calls: rclpy refuses one call site logging at two severities.)
+            stall = f"lockstep: the step to t = {lockstep.next_ns * 1e-9:.3f} s has waited {waiting[1]:.1f} s for {cause}"
+            if cause in lockstep.gates:
+                self.get_logger().warning(stall)
+            else:
+                self.get_logger().error(stall)
         if cause == ls.DRIVER and wall - self._requested_wall_s > RESEND_AFTER_S:
             self._request(lockstep.awaiting_ns, wall)
         elif cause == ls.REAL_TIME and self._pace_timer is None:
