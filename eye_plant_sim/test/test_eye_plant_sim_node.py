@@ -151,6 +151,10 @@ def test_lockstep_steps_only_when_its_inputs_have_come(ros_run, ros_probe, probe
     probe.wait(lambda: probe.diagnostic("mode") == "lockstep", what="the plant's diagnostics")
     time.sleep(1.0)
     assert not motors.steps and not probe.orientations  # the gate has released nothing: no step
+    # A gate may hold time on purpose: past STALL_ERROR_S that is a warning, not an error (and the stall of an input
+    # logged later from the same place is an error: rclpy refuses one call site logging at two severities).
+    probe.wait(lambda: "[WARN]" in node.output() and "s for test/release" in node.output(), what="the gate's hold logged")
+    assert "[ERROR]" not in node.output()
 
     def release_to(seconds):
         release.publish(ClockMessage(clock=Time(sec=int(seconds), nanosec=int(round(seconds % 1 * 1e9)))))
@@ -172,6 +176,7 @@ def test_lockstep_steps_only_when_its_inputs_have_come(ros_run, ros_probe, probe
     probe.wait(lambda: any(s.level == b"\x02" and "waiting for driver" in s.message
                            for a in probe.diagnostics for s in a.status if s.name == "plant_sim"),
                what="the stall reported as an ERROR")
+    probe.wait(lambda: "[ERROR]" in node.output() and "s for driver" in node.output(), what="the driver's stall logged")
     assert _ns(probe.orientations[-1].header.stamp) == 100_000_000   # the last tick answered
     motors.answering = True
     probe.wait(lambda: _ns(probe.orientations[-1].header.stamp) == 1_000_000_000, what="the run on to the release")
