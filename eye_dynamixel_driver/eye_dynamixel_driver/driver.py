@@ -71,9 +71,8 @@ READ_FAILURE_COUNTS = ("rx_timeout", "rx_corrupt", "rx_fail", "rx_implausible", 
 
 BRING_UP_ATTEMPTS = 30
 """Tries per bring-up transaction (each costs the SDK's 34 ms timeout when unanswered): about 1 s for a motor
-that does not answer, so a bus slow to answer at first (motors just powered, or a host in a burst of load: over a
-pty, five tries once ran out while the fake bus's process waited for the CPU) is waited for, and a motor that
-never answers still stops bring-up, named."""
+that does not answer, so a bus slow to answer at first (motors just powered, or a fake bus's process waiting for
+the CPU in a burst of the host's load) is waited for, and a motor that never answers still stops bring-up, named."""
 FAST_SYNC_READ_GIVE_UP = 20
 """Fast Sync Reads unanswered in a row (with Sync Read working) after which the driver stops trying it."""
 SILENT_PROBE_CYCLES = 20
