@@ -108,12 +108,10 @@ class UncertaintyScreen:
             tensions.append(tension)
         return np.array(moved), tensions
 
-    def spread(self, rotation: np.ndarray, spindle_rad: np.ndarray, tensions_n: np.ndarray,
-               deviations: tuple[np.ndarray, np.ndarray] | None = None) -> Spread:
-        """At the model's rest ``rotation`` (3, 3) with spindles ``spindle_rad`` and ``tensions_n`` (module doc): over
-        the prior ``N(0, I)`` of the deviations, or over ``deviations`` (mean, covariance), centred then on the
-        tensions and stiffness that robot has to first order."""
-        return _spread(*self._changes(rotation, spindle_rad, tensions_n), deviations)
+    def spread(self, rotation: np.ndarray, spindle_rad: np.ndarray, tensions_n: np.ndarray) -> Spread:
+        """At the model's rest ``rotation`` (3, 3) with spindles ``spindle_rad`` and ``tensions_n`` (module doc), over
+        the prior ``N(0, I)`` of the deviations."""
+        return _spread(*self._changes(rotation, spindle_rad, tensions_n), None)
 
     def spreads(self, rotation: np.ndarray, spindle_rad: np.ndarray, tensions_n: np.ndarray) -> list[Spread]:
         """:meth:`spread` over the prior, and over the learnt :attr:`deviations` where :meth:`learnt` set them."""
@@ -136,6 +134,8 @@ class UncertaintyScreen:
 
 
 def _spread(tensions, d_tensions, smallest, d_smallest, deviations) -> Spread:
+    """The spread over the prior (``deviations`` None), or over ``deviations`` (mean, covariance), centred then on
+    the tensions and stiffness that robot has to first order."""
     if deviations is None:
         return Spread(tensions, np.sqrt(np.sum(np.square(d_tensions), axis=0)), smallest,
                       float(np.sqrt(np.sum(np.square(d_smallest)))))

@@ -32,8 +32,9 @@ believed calibration overlay applied (``eye-calibrate`` writes one), loaded and 
 field. Set at run time (a new calibration, without restarting the graph), it is taken only between
 trials; a bad file is refused with the field named and the planner keeps its model. The miss prior and
 the adaptation then start afresh, since both were learnt against the old model
-(:meth:`TrialLoop.new_model`); the trials go on counting. ``uncertainty_z`` and ``equilibrium_margin_n`` are the margins where that model is uncertain
-(:mod:`eye_controller.robustness`: ``eye-plan batch --uncertainty-z``, ``--margin-n``).
+(:meth:`TrialLoop.new_model`); the trials go on counting. ``uncertainty_z`` and ``equilibrium_margin_n``
+are the margins where that model is uncertain (:mod:`eye_controller.robustness`: ``eye-plan batch
+--uncertainty-z``, ``--margin-n``).
 
 **The closed loop** (issue 11, :mod:`eye_controller.trial_loop`). ``settle_s`` after a plan's last
 command (on message stamps: the plan's start stamp plus its knots), the node takes the first sample

@@ -369,7 +369,8 @@ class PlantSimNode(Node):
             self._stall_logged_s = wall
             # As in the diagnostics: a gate (an experiment script) may hold time on purpose; a missing input may not.
             # (Two calls: rclpy refuses one call site logging at two severities.)
-            stall = f"lockstep: the step to t = {lockstep.next_ns * 1e-9:.3f} s has waited {waiting[1]:.1f} s for {cause}"
+            stall = (f"lockstep: the step to t = {lockstep.next_ns * 1e-9:.3f} s has waited {waiting[1]:.1f} s "
+                     f"for {cause}")
             if cause in lockstep.gates:
                 self.get_logger().warning(stall)
             else:

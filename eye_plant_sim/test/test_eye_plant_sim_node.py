@@ -151,9 +151,10 @@ def test_lockstep_steps_only_when_its_inputs_have_come(ros_run, ros_probe, probe
     probe.wait(lambda: probe.diagnostic("mode") == "lockstep", what="the plant's diagnostics")
     time.sleep(1.0)
     assert not motors.steps and not probe.orientations  # the gate has released nothing: no step
-    # A gate may hold time on purpose: past STALL_ERROR_S that is a warning, not an error (and the stall of an input
-    # logged later from the same place is an error: rclpy refuses one call site logging at two severities).
-    probe.wait(lambda: "[WARN]" in node.output() and "s for test/release" in node.output(), what="the gate's hold logged")
+    # A gate may hold time on purpose: past STALL_ERROR_S that is a warning, not an error (and the stall of an
+    # input logged later from the same place is an error: rclpy refuses one call site logging at two severities).
+    probe.wait(lambda: "[WARN]" in node.output() and "s for test/release" in node.output(),
+               what="the gate's hold logged")
     assert "[ERROR]" not in node.output()
 
     def release_to(seconds):

@@ -671,9 +671,8 @@ def run_mismatched(options: DemoOptions, log: Callable[[str], None],
                                       "plant_sim": {"robot_file": str(robot), "camera_rate_hz": 0.0},
                                       "saccade_planner": planner}, exclude=("torsion_estimator",))
     targets = mismatch_targets(options.mismatch_gaze_deg)[:options.mismatch_targets]
-    rounds = [("before", False)] + [("adaptation", True)] * options.mismatch_rounds
-    result = {"bag": str(bag), "robot_file": str(robot), "calibration_file": None, "refusals": {},
-              "phases": [name for name, _ in rounds]}
+    rounds = [False] + [True] * options.mismatch_rounds     # closed loop off ("before"), then on ("adaptation")
+    result = {"bag": str(bag), "robot_file": str(robot), "calibration_file": None, "refusals": {}}
     with GraphRunner(profile, log_dir=options.out / "logs_mismatched", sink=lambda line: None) as runner:
         began = time.monotonic()
         conductor = Conductor(not options.real_time)
@@ -690,14 +689,13 @@ def run_mismatched(options: DemoOptions, log: Callable[[str], None],
                     _trial(conductor, target, result["refusals"])
 
             with _progress(len(rounds) * len(targets), "mismatched trials") as bar:
-                for _, closed in rounds:
+                for closed in rounds:
                     run_round(closed)
                     bar.update(len(targets))
             calibrated = calibration() if calibration is not None else None
             if calibrated is not None:
                 result["calibration_file"] = str(calibrated)
                 run_round(False, calibration_file=str(calibrated))
-                result["phases"].append("after calibration")
             result["timing"] = graph_timing(runner, conductor, began)
             log(_timing_line(result["timing"]))
         finally:
@@ -871,7 +869,8 @@ def mismatch_summary_line(seed: int, phases: dict, tension: dict, targets: int, 
             f"{calibration['held_out_residuals']['calibrated']['vision_rms_deg']:.3f} deg RMS (nominal "
             f"{calibration['held_out_residuals']['nominal']['vision_rms_deg']:.3f})")
     return (f"mismatched robot (eye-sim perturb --seed {seed}), miss median deg: "
-            + "; ".join(one(name, phase) for name, phase in phases.items()) + f"; slack samples, every phase: {slack}{made}")
+            + "; ".join(one(name, phase) for name, phase in phases.items())
+            + f"; slack samples, every phase: {slack}{made}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -901,7 +900,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--mismatch-rounds", type=int, default=defaults.mismatch_rounds,
                         help="rounds of the four targets with correction and adaptation on (0: no mismatched run)")
     parser.add_argument("--mismatch-targets", type=int, default=defaults.mismatch_targets, choices=range(1, 5),
-                        metavar="N", help=f"how many of the four corners each round visits (default {defaults.mismatch_targets})")
+                        metavar="N",
+                        help=f"how many of the four corners each round visits (default {defaults.mismatch_targets})")
     parser.add_argument("--mismatch-calibration", type=Path, default=None, metavar="YAML",
                         help="a calibration of the mismatched robot: run its round once more with the planner "
                              "planning with it (after calibration)")
