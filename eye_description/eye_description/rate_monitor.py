@@ -105,6 +105,15 @@ class RateMonitor:
             raise ValueError(f"{self.name}: configured rate must be a finite rate > 0 Hz, got {configured_hz!r}")
         self.configured_hz = float(configured_hz)
 
+    def restart(self) -> None:
+        """Forget the last tick and the window so far: the activity was stopped on purpose and starts again now
+        (its pause is no gap, and its first tick opens a new window); totals go on."""
+        self._last_tick = None
+        self._window_start = None
+        self._ticks_before_window = False
+        self._window_ticks = 0
+        self._worst_gap, self._late = 0.0, 0
+
     def _interval(self, gap_s: float) -> None:
         self._worst_gap = max(self._worst_gap, gap_s)
         if gap_s > LATE_PERIODS * self.period_s:

@@ -43,6 +43,25 @@ def test_a_few_late_intervals_warn_even_at_the_rate():
     assert report.achieved_hz == pytest.approx(10 / 1.1)
 
 
+def test_an_activity_stopped_on_purpose_and_restarted_reports_no_gap():
+    """``restart`` (a camera's acquisition started again): the pause is neither a gap nor late, and the window
+    opens at the first tick after it; the totals go on."""
+    monitor = RateMonitor("camera", 20.0)
+    for k in range(11):
+        monitor.tick(k * 0.05)
+    monitor.report(0.5)
+    monitor.restart()
+    for k in range(11):
+        monitor.tick(3.0 + k * 0.05)                  # 2.5 s later, at the rate again
+    report = monitor.report()
+    assert report.late == 0 and report.worst_gap_s == pytest.approx(0.05) and report.level == OK
+    assert report.achieved_hz == pytest.approx(20.0) and monitor.total_ticks == 22
+    without = RateMonitor("camera", 20.0)              # the same ticks without the restart: a late gap
+    for t in [k * 0.05 for k in range(11)] + [3.0 + k * 0.05 for k in range(11)]:
+        without.tick(t)
+    assert without.report().late == 1
+
+
 def test_values_round_trip_through_diagnostics_and_thresholds_are_checked():
     monitor = RateMonitor("bus cycle", 200.0, warn_fraction=0.8, error_fraction=0.4)
     for k in range(141):

@@ -62,6 +62,8 @@ class EyeCameraPublisher:
         qos = LOCKSTEP_IMAGE_QOS if lockstep else qos_profile_sensor_data
         self._image_pub = node.create_publisher(Image, "eye_camera/image_raw", qos)
         self._info_pub = node.create_publisher(CameraInfo, "eye_camera/camera_info", qos)
+        #: Whether frames are taken (False: acquisition stopped, as a camera's AcquisitionStop; :meth:`due` is False).
+        self.acquiring = True
         #: Frames taken (rendered or about to be), and those dropped because the worker was busy.
         self.frames = 0
         self.dropped = 0
@@ -70,8 +72,8 @@ class EyeCameraPublisher:
         self._worker.start()
 
     def due(self, now_ns: int) -> bool:
-        """Whether a state at ``now_ns`` (node time) gets a frame."""
-        return self._next_ns is None or now_ns >= self._next_ns
+        """Whether a state at ``now_ns`` (node time) gets a frame: acquiring, and a period since the last one."""
+        return self.acquiring and (self._next_ns is None or now_ns >= self._next_ns)
 
     def __call__(self, now: Time, simulation: PlantSimulation) -> None:
         if not self.due(now.nanoseconds):

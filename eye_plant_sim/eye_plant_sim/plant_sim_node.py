@@ -47,9 +47,9 @@ reference), ``physics_rate_hz``, ``publish_rate_hz``,
 ``input_delay_s``, ``lockstep``, ``lockstep_gates``, ``lockstep_frame_consumers``,
 ``real_time_factor``, ``clock_rate_hz``, the rate thresholds, and the synthetic eye camera's ``camera_rate_hz``
 (0: off), ``camera_noise_sigma``, ``camera_blur_px``, ``camera_supersample``,
-``camera_encoding``, ``camera_seed``. The model, path, pulleys, integrator, rates of physics and
-publishing, the lockstep settings and the camera are fixed at start; ``input_delay_s`` and
-``real_time_factor`` may be changed at run time.
+``camera_encoding``, ``camera_seed``, ``camera_acquiring``. The model, path, pulleys, integrator, rates of physics
+and publishing, the lockstep settings and the camera are fixed at start; ``input_delay_s``, ``real_time_factor``
+and ``camera_acquiring`` (the camera's acquisition stopped and started) may be changed at run time.
 
 With ``head:=free`` the eye rides a head on its neck (paper 001 eqs 2–7, :mod:`eye_plant_sim.head`),
 driven by ``head/torque`` (geometry_msgs/WrenchStamped) and published on ``head/orientation``; with
@@ -198,6 +198,9 @@ class PlantSimNode(Node):
           "extrapolated.", (0.0, 0.2))
         camera_rate_hz = p("camera_rate_hz", 30.0, "Synthetic eye camera frames per second of node time on "
                            "eye_camera/image_raw (0: off); fixed at start.", (0.0, 120.0), read_only=True)
+        p("camera_acquiring", True, "Whether the synthetic eye camera takes frames (false: acquisition stopped, as "
+          "a camera's AcquisitionStop: no renders, no frames for the vision node; e.g. a calibration between the "
+          "settled windows it reads). May be changed at run time; a frame is due at the first tick after a start.")
         noise = p("camera_noise_sigma", 2.0, "Camera read noise, grey levels (std); fixed at start.", (0.0, 50.0),
                   read_only=True)
         blur = p("camera_blur_px", 0.7, "Camera optical blur, Gaussian sigma in px (0: none); fixed at start.",
@@ -238,6 +241,7 @@ class PlantSimNode(Node):
                                blur_px=settings.blur, encoding=settings.encoding, seed=settings.seed,
                                supersample=settings.supersample)
             self.camera = EyeCameraPublisher(self, camera, settings.camera_rate_hz, lockstep=self._lockstep_on)
+            self.camera.acquiring = self.get_parameter("camera_acquiring").value
             self.add_state_listener(self.camera)
         self.head_io = self._attach_moving_head(settings.head)
         if self.lockstep is not None:
@@ -300,6 +304,10 @@ class PlantSimNode(Node):
         for parameter in parameters:
             if parameter.name == "real_time_factor" and self.lockstep is not None:
                 self.lockstep.max_real_time_factor = float(parameter.value)
+            elif parameter.name == "camera_acquiring" and self.camera is not None:
+                if parameter.value and not self.camera.acquiring and self._camera_rate is not None:
+                    self._camera_rate.restart()   # the pause is not a gap in the frames
+                self.camera.acquiring = bool(parameter.value)
         return SetParametersResult(successful=True)
 
     def _wall_s(self) -> float:
@@ -468,7 +476,7 @@ class PlantSimNode(Node):
         if self.lockstep is None:
             publishing = self._publish_rate.report(wall)
             reports = [publishing, self._physics_report(wall, publishing)] + (
-                [self._camera_rate.report(wall)] if self._camera_rate else [])
+                [self._camera_rate.report(wall)] if self._camera_rate and self.camera.acquiring else [])
             rate_level, behind, rate_values = self._rate_log(reports, wall)
             values.update(rate_values)
             values.update({"mode": "real time", "input_gaps": self.input_gaps,

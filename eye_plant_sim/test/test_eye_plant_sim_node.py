@@ -10,7 +10,7 @@ from geometry_msgs.msg import QuaternionStamped
 from builtin_interfaces.msg import Time
 from rosgraph_msgs.msg import Clock as ClockMessage
 from scipy.spatial.transform import Rotation
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import Image, JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from eye_description.description import load_description
@@ -183,6 +183,51 @@ def test_lockstep_steps_only_when_its_inputs_have_come(ros_run, ros_probe, probe
     probe.wait(lambda: _ns(probe.orientations[-1].header.stamp) == 1_000_000_000, what="the run on to the release")
     stamps = [_ns(m.header.stamp) for m in probe.orientations]
     assert stamps == [5_000_000 * k for k in range(1, 201)]
+    assert node.stop() == 0, node.output()
+
+
+def _set_parameter(ros_probe, node: str, name: str, value) -> None:
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    client = ros_probe.node.create_client(SetParameters, f"/{node}/set_parameters")
+    assert client.wait_for_service(timeout_sec=30.0)
+    future = client.call_async(SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()]))
+    ros_probe.wait(future.done, what=f"the answer to setting {name}")
+    ros_probe.node.destroy_client(client)
+    assert future.result().results[0].successful, future.result().results[0].reason
+
+
+def test_lockstep_camera_acquires_only_while_asked_to(ros_run, ros_probe, probe):
+    """``camera_acquiring`` stops and starts the synthetic camera at run time (as a camera's AcquisitionStop and
+    Start): stopped, the ticks go on without frames; started, a frame is taken at the first tick after it and then
+    one per camera period of simulated time (50 Hz: every fourth 5 ms tick), stamped with its tick."""
+    rest = solve_equilibrium(EyeModel.from_description(load_description(with_camera=False)), np.eye(3))
+    Motors(ros_probe, MUSCLES, rest.spindle_rad)
+    images = ros_probe.subscribe(Image, "eye_camera/image_raw")
+    release = ros_probe.publisher(ClockMessage, "test/release")
+    node = ros_run("eye_plant_sim", "plant_sim", "--ros-args", "-p", "lockstep:=true", "-p", "camera_rate_hz:=50.0",
+                   "-p", "camera_acquiring:=false", "-p", "real_time_factor:=100.0",
+                   "-p", "lockstep_gates:=[test/release]")
+    probe.wait(lambda: probe.diagnostic("mode") == "lockstep", what="the plant's diagnostics")
+
+    def run_to(seconds: float) -> None:
+        stamp = Time(sec=int(seconds), nanosec=int(round(seconds % 1 * 1e9)))
+        probe.wait(lambda: release.publish(ClockMessage(clock=stamp)) or (
+            probe.orientations and _ns(probe.orientations[-1].header.stamp) >= _ns(stamp)), what=f"t = {seconds} s")
+
+    run_to(0.1)
+    time.sleep(0.5)
+    assert not images                                                 # 20 ticks, acquisition stopped: no frame
+    _set_parameter(ros_probe, "plant_sim", "camera_acquiring", True)
+    run_to(0.2)
+    probe.wait(lambda: len(images) >= 5, what="the frames of 0.1-0.2 s")
+    _set_parameter(ros_probe, "plant_sim", "camera_acquiring", False)
+    run_to(0.3)
+    time.sleep(0.5)
+    assert [_ns(i.header.stamp) for i in images] == [105_000_000 + 20_000_000 * k for k in range(5)]
+    probe.wait(lambda: probe.diagnostic("camera_frames") == "5" and probe.diagnostic("simulated_time_s") == "0.300",
+               what="the plant's count of frames at t = 0.3 s")
     assert node.stop() == 0, node.output()
 
 
