@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 PACKAGES := eye_description eye_plant_sim eye_controller eye_vision eye_dynamixel_driver eye_calibration ros_ws/src/eye_bringup
 STAMP := $(VENV)/.installed
 
-.PHONY: venv bytecode demo demo-calibrated test colcon clean
+.PHONY: venv bytecode demo test colcon clean
 
 venv: $(STAMP)
 
@@ -32,10 +32,6 @@ bytecode: venv
 demo: bytecode
 	$(BIN)/eye-demo
 
-# The demo with its mismatched robot calibrated through DDS before the after-calibration round (longer:
-# eye_bringup README, "make demo").
-demo-calibrated: bytecode
-	$(BIN)/eye-demo --mismatch-calibrate
 
 test: bytecode
 	$(BIN)/python -m pytest

@@ -17,7 +17,9 @@ import pytest
 import rclpy
 
 from eye_bringup.bag import BagReader
-from eye_bringup.calibration_graph import TAIL_S, GraphCalibration, record_through_graph
+from eye_bringup.calibration_graph import (ACQUISITION_AFTER_HOLD_END_S, ACQUISITION_BEFORE_HOLD_END_S, TAIL_S,
+                                           GraphCalibration, record_through_graph)
+from eye_bringup.demo import CHUNK_S
 from eye_calibration.bag import MOTOR_STATES, PANEL_POSE, TRAJECTORY, VISION_ORIENTATION, recording_from_bag
 from eye_calibration.fit import calibrate
 from eye_calibration.postures import PostureSetConfig
@@ -32,19 +34,22 @@ pytestmark = [pytest.mark.dds, pytest.mark.slow]
 SMALL_SET = PostureSetConfig(horizontal_deg=(8.0, 8.0), vertical_deg=(8.0, 8.0), cocontraction=1.0, first_hold_s=0.6)
 
 
-@pytest.fixture(scope="module")
-def run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("calibration_graph")
+def _record(out, **options):
     robot, _ = perturbed_robot(3)
     write_calibration(robot, out / "robot.yaml", "test robot: perturbed_robot(3)")
     options = GraphCalibration(out=out / "calibration.yaml", bag=out / "bag", robot_file=str(out / "robot.yaml"),
-                               postures=SMALL_SET, camera_rate_hz=20.0, log_dir=out / "logs")
+                               postures=SMALL_SET, camera_rate_hz=20.0, log_dir=out / "logs", **options)
     rclpy.init()
     try:
         report = record_through_graph(options, print)
     finally:
         rclpy.try_shutdown()
     return options, report
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    return _record(tmp_path_factory.mktemp("calibration_graph"))
 
 
 def test_the_bag_holds_what_the_fit_reads_and_every_plan_was_on_time(run):
@@ -83,3 +88,23 @@ def test_every_posture_held_is_found_settled_and_the_fit_runs(run):
     residuals = result.report["held_out_residuals"]
     assert residuals["count"] == 1
     assert residuals["calibrated"]["vision_rms_deg"] < 0.5 * residuals["nominal"]["vision_rms_deg"], residuals
+
+
+def test_with_frames_only_in_the_settled_windows_every_posture_is_still_found(tmp_path):
+    """``frames_in_windows_only`` (the demo's static calibration): the camera's acquisition is stopped but around
+    each hold's end, where the extraction's window lies; every vision estimate is of a frame taken there (the last
+    hold's window runs to the end of the run), there are fewer of them, and every posture held is still found
+    settled, each with the frames the extraction asks."""
+    options, report = _record(tmp_path, dynamic=False, frames_in_windows_only=True)
+    recording = recording_from_bag(options.bag)
+    ends = np.array(report["holds_s"])[:, 1]
+    windows = np.stack([ends - ACQUISITION_BEFORE_HOLD_END_S, ends + ACQUISITION_AFTER_HOLD_END_S], axis=1)
+    windows[-1, 1] = np.inf
+    frames = recording.vision_times_s
+    late = 2 * CHUNK_S + 0.005   # the conductor acts on its chunks' ends, one chunk may be released ahead; a tick
+    inside = np.any((frames[:, None] >= windows[:, 0] - 1e-9) & (frames[:, None] <= windows[:, 1] + late), axis=1)
+    assert frames.size and np.all(inside), frames[~inside]
+    assert frames.size < 20.0 * recording.robot_time_s / 2      # under half a full-time camera's frames
+    postures, _ = extract(recording, load_description().motor.rad_per_pulse)
+    assert len(postures) == len(ends)
+    assert all(posture.frames >= 3 for posture in postures)

@@ -87,6 +87,12 @@ DRIVER_STATUS = "dynamixel_driver: bus"
 REFUSED_PLAN_COUNTS = ("plans_stale", "plans_ahead", "count_rejected_trajectory", "count_rejected_faulted")
 #: Wall seconds to wait for the driver's diagnostics after the last plan.
 DIAGNOSTICS_TIMEOUT_S = 5.0
+#: ``frames_in_windows_only``: the camera acquires from this long before each hold's end, s of the robot's time:
+#: the extraction's window and trim (``eye_calibration.recording.ExtractionConfig``: 0.2 + 0.05 s before the still
+#: stretch's end) and 0.1 s to spare ...
+ACQUISITION_BEFORE_HOLD_END_S = 0.35
+#: ... to this long after it: the still stretch ends once the encoders see the next move, a servo lag after it began.
+ACQUISITION_AFTER_HOLD_END_S = 0.05
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,6 +110,11 @@ class GraphCalibration:
     overrides: tuple[str, ...] = () # NODE.PARAM=VALUE, as eye-graph --set (e.g. the driver's port)
     dynamic: bool = True            # also fit damping and inertia to the transients (False: static fit alone)
     min_postures: int = MIN_FIT_POSTURES   # settled postures the fit needs besides the held-out ones
+    #: sim, static fit: the camera acquires only around the settled windows the fit reads
+    #: (:data:`ACQUISITION_BEFORE_HOLD_END_S`), its acquisition stopped in between (the plant's
+    #: ``camera_acquiring``): most of a run's renders and vision estimates saved. The dynamic fit's transients
+    #: need the frames of the moves.
+    frames_in_windows_only: bool = False
 
 
 def calibration_profile(options: GraphCalibration) -> Profile:
@@ -129,6 +140,8 @@ def calibration_profile(options: GraphCalibration) -> Profile:
             raise GraphError(f"--robot: profile {profile.name} has no simulated plant; the hardware is its own robot")
         return profile
     profile = profile.with_parameter(PLANT_NODE, "camera_rate_hz", options.camera_rate_hz)
+    if options.frames_in_windows_only:   # no frames before the first window (CalibrationConductor.run_plans)
+        profile = profile.with_parameter(PLANT_NODE, "camera_acquiring", False)
     if options.robot_file:
         profile = profile.with_parameter(PLANT_NODE, "robot_file", str(Path(options.robot_file).resolve()))
     if options.real_time:
@@ -189,17 +202,27 @@ class CalibrationConductor(Conductor):
         names = list(self.motor_states.name)
         return np.array([self.motor_states.position[names.index(m)] for m in MUSCLES])
 
-    def run_plans(self, plans: list[TimedPlan]) -> float:
+    def run_plans(self, plans: list[TimedPlan], acquisition_s: np.ndarray | None = None) -> float:
         """Send ``plans`` (their times from a start :data:`START_DELAY_S` from now), each :data:`SEND_LEAD_S`
         before it starts; let time pass to the last one's end and :data:`TAIL_S`, then hear the driver once more
-        (CalibrationError if it faulted or refused a plan). Returns the start, s of the robot's clock."""
+        (CalibrationError if it faulted or refused a plan). Returns the start, s of the robot's clock.
+
+        ``acquisition_s`` (K, 2): windows, s from that start, in which the simulated camera acquires; it is
+        stopped before the first and between them (the plant's ``camera_acquiring``). None: left as it is."""
         start_ns = int(round((self.now_s() + START_DELAY_S) * 1e9))
+        events: list[tuple[float, TimedPlan | bool]] = [(plan.start_s - SEND_LEAD_S, plan) for plan in plans]
+        if acquisition_s is not None:
+            self.set_node_parameters(PLANT_NODE, camera_acquiring=False)
+            events += [(float(t), on) for window in acquisition_s for t, on in zip(window, (True, False))]
         with tqdm(total=len(plans), desc="postures", unit="plan", file=sys.stderr, disable=None, leave=False) as bar:
-            for plan in plans:
-                self._wait_until(start_ns + int((plan.start_s - SEND_LEAD_S) * 1e9))
+            for at_s, event in sorted(events, key=lambda e: e[0]):
+                self._wait_until(start_ns + int(round(at_s * 1e9)))
+                if isinstance(event, bool):
+                    self.set_node_parameters(PLANT_NODE, camera_acquiring=event)
+                    continue
                 self.check_driver()
-                stamp = start_ns + int(round(plan.start_s * 1e9))
-                self.trajectories.publish(joint_trajectory(MUSCLES, plan.times_s, plan.positions_rad, TimeMessage(
+                stamp = start_ns + int(round(event.start_s * 1e9))
+                self.trajectories.publish(joint_trajectory(MUSCLES, event.times_s, event.positions_rad, TimeMessage(
                     sec=stamp // 1_000_000_000, nanosec=stamp % 1_000_000_000)))
                 bar.update()
         self._wait_until(start_ns + int((plans[-1].end_s + TAIL_S) * 1e9))
@@ -219,6 +242,10 @@ def record_through_graph(options: GraphCalibration, log: Callable[[str], None]) 
     nominal = load_description()
     config = options.postures
     profile = calibration_profile(options)
+    if options.frames_in_windows_only and (options.dynamic or options.real_time or not profile.lockstep):
+        raise CalibrationError("frames only in the settled windows: for a static fit on a lockstep simulated plant "
+                               "alone (the dynamic fit's transients need the frames of the moves; a real camera runs "
+                               "on; on the host's clock the camera would start and stop late)")
     with GraphRunner(profile, log_dir=options.log_dir, sink=lambda line: None) as runner:
         began = time.monotonic()
         # While the nodes start: the posture set, screened for every robot the model's uncertainty allows.
@@ -235,8 +262,14 @@ def record_through_graph(options: GraphCalibration, log: Callable[[str], None]) 
             plans = calibration_plans(plan, conductor.present_positions(), config.move_speed_rad_s,
                                       (nominal.motor.position_limit_min_rad, nominal.motor.position_limit_max_rad))
             log(f"graph up after {time.monotonic() - began:.1f} s; sending {len(plans)} plans")
+            hold_ends_s = plans[0].times_s[0] + plan.hold_windows_s[:, 1]
+            acquisition = (np.stack([hold_ends_s - ACQUISITION_BEFORE_HOLD_END_S,
+                                     hold_ends_s + ACQUISITION_AFTER_HOLD_END_S], axis=1)
+                           if options.frames_in_windows_only else None)
+            if acquisition is not None:   # the last hold's still stretch ends with the run
+                acquisition[-1, 1] = plans[-1].end_s + TAIL_S
             run_began = time.monotonic()
-            start_s = conductor.run_plans(plans)
+            start_s = conductor.run_plans(plans, acquisition)
             run_wall_s = time.monotonic() - run_began
             timing = graph_timing(runner, conductor, began)
         finally:

@@ -38,8 +38,8 @@ functions: :func:`eye_controller.targets.saccade_walk` and :mod:`eye_bringup.dem
    (horizontal) by ±2/3 of that (vertical), the first ``--mismatch-targets`` of them: one round **before** (the planner's correction and adaptation
    off, by parameter), then ``--mismatch-rounds`` rounds with both on (**adaptation**: the primary
    saccade's miss per trial, and the corrective saccades). The analysis's ``closed_loop`` section
-   shows the phases side by side. With ``--mismatch-calibrate`` (``make demo-calibrated``) the robot is
-   calibrated through DDS meanwhile, in a process and DDS domain of its own (:func:`calibrate_mismatched`:
+   shows the phases side by side. Meanwhile (unless ``--no-mismatch-calibrate``) the robot is
+   calibrated through DDS, in a process and DDS domain of its own (:func:`calibrate_mismatched`:
    ``eye-calibrate-graph``'s conductor and fit on the sim graph whose plant is that robot, the currents from the
    fake bus and the orientations from the vision node; a demo-sized posture set, :data:`DEMO_CALIBRATION_POSTURES`,
    and the static fit alone); with ``--mismatch-calibration FILE`` a calibration made elsewhere stands in for it.
@@ -199,6 +199,7 @@ class Conductor(Node):
         self.create_subscription(JointState, "eye/motor_states", self._on_motor_states, 10)
         if lockstep:
             self._release = self.create_publisher(ClockMessage, RELEASE_TOPIC, 10)
+        self._parameter_clients: dict[str, object] = {}
         self._executor = make_executor()
         self._executor.add_node(self)
 
@@ -403,20 +404,20 @@ class Conductor(Node):
             statuses.append(self.next_status("corrective", "the corrective saccade's status"))
         return statuses
 
-    def set_planner_parameters(self, **values) -> None:
-        """Set parameters of the running planner through its set_parameters service; each must be taken."""
-        client = self.create_client(SetParameters, "/saccade_planner/set_parameters")
-        try:
-            self._spin(client.service_is_ready, 30.0, "the planner's set_parameters service")
-            future = client.call_async(SetParameters.Request(
-                parameters=[Parameter(name, value=value).to_parameter_msg() for name, value in values.items()]))
-            self._spin(future.done, 30.0, "the planner's answer to setting its parameters")
-            refused = [f"{name}: {result.reason}" for name, result in zip(values, future.result().results)
-                       if not result.successful]
-            if refused:
-                raise RuntimeError(f"eye-demo: the planner refused {refused}")
-        finally:
-            self.destroy_client(client)
+    def set_node_parameters(self, node: str, **values) -> None:
+        """Set parameters of the running ``node`` through its set_parameters service (one client per node, kept);
+        each must be taken (RuntimeError names those refused)."""
+        client = self._parameter_clients.get(node)
+        if client is None:
+            client = self._parameter_clients[node] = self.create_client(SetParameters, f"/{node}/set_parameters")
+        self._spin(client.service_is_ready, 30.0, f"the {node}'s set_parameters service")
+        future = client.call_async(SetParameters.Request(
+            parameters=[Parameter(name, value=value).to_parameter_msg() for name, value in values.items()]))
+        self._spin(future.done, 30.0, f"the {node}'s answer to setting its parameters")
+        refused = [f"{name}: {result.reason}" for name, result in zip(values, future.result().results)
+                   if not result.successful]
+        if refused:
+            raise RuntimeError(f"eye-demo: the {node} refused {refused}")
 
     def now_s(self) -> float:
         """The reached simulated time (lockstep) or the node's clock, s."""
@@ -478,6 +479,10 @@ class DemoOptions:
     inverse_cycles: int = 5
     amplitude_deg: float = 10.0
     phase_s: float = 0.4
+    #: Nori's graph: the bus cycle and the plant's lockstep tick, Hz (the sim profile's 200 Hz elsewhere). Its
+    #: paths are slow and smooth, and its kinematic eye follows the tendons' velocity over each tick: at 50 Hz its
+    #: ten torsions agree with 200 Hz's within 0.0005 deg, for a quarter of the round trips (eye_bringup README).
+    nori_cycle_hz: float = 50.0
     #: Eye camera rate, Hz, in both runs. Rendering, estimating and recording a frame is the graph's
     #: largest cost after the plant and the driver (eye_bringup README, "make demo"): at the camera's
     #: 30 Hz, in real time, it starves the driver and the plant. The demo reads the vision estimates
@@ -492,9 +497,8 @@ class DemoOptions:
     mismatch_rounds: int = 2
     mismatch_targets: int = 2
     mismatch_calibration: Path | None = None
-    #: Calibrate the mismatched robot through DDS for the "after calibration" stage (unless a calibration is given):
-    #: off by default, since it takes ``make demo`` past its 3 minutes here (eye_bringup README).
-    mismatch_calibrate: bool = False
+    #: Calibrate the mismatched robot through DDS for the "after calibration" stage (unless a calibration is given).
+    mismatch_calibrate: bool = True
 
 
 def _progress(total: int, desc: str):
@@ -624,9 +628,11 @@ def mismatched_robot(options: DemoOptions) -> Path:
 DEMO_CALIBRATION_POSTURES = PostureSetConfig(spacing_deg=12.0, horizontal_deg=(-12.0, 12.0), vertical_deg=(-12.0, 12.0))
 #: Settled postures the demo's fit needs besides the held-out ones (its set gives 15 and holds 3 out).
 DEMO_CALIBRATION_MIN_POSTURES = 10
-#: The eye camera's rate while the demo calibrates, Hz: every settled posture's window (0.2 s) gets the
-#: three frames the extraction asks (``eye_calibration.recording.ExtractionConfig``), and one to spare.
-DEMO_CALIBRATION_CAMERA_HZ = 20.0
+#: The eye camera's rate while the demo calibrates, Hz: a frame every second tick of :data:`DEMO_CALIBRATION_CYCLE_HZ`,
+#: so every settled posture's window (0.2 s) gets five frames, where the extraction asks three
+#: (``eye_calibration.recording.ExtractionConfig``); it acquires only around those windows
+#: (``GraphCalibration.frames_in_windows_only``).
+DEMO_CALIBRATION_CAMERA_HZ = 25.0
 #: The bus cycle and the plant's lockstep tick while the demo calibrates, Hz (the sim profile's 200 Hz elsewhere):
 #: the schedule's holds and slow ramps need no faster command stream (the motors' own profile and PID run at their
 #: 1 kHz control period either way, and a 0.1 rad/s approach moves 1.3 pulses a cycle), and each lockstep tick is a
@@ -645,7 +651,7 @@ def calibrate_mismatched(options: DemoOptions, log: Callable[[str], None]) -> di
                              bag=options.out / "calibration_bag", robot_file=str(mismatched_robot(options)),
                              postures=DEMO_CALIBRATION_POSTURES, camera_rate_hz=DEMO_CALIBRATION_CAMERA_HZ,
                              real_time=options.real_time, log_dir=options.out / "logs_calibration", dynamic=False,
-                             min_postures=DEMO_CALIBRATION_MIN_POSTURES,
+                             min_postures=DEMO_CALIBRATION_MIN_POSTURES, frames_in_windows_only=True,
                              overrides=(f"dynamixel_driver.cycle_rate_hz={DEMO_CALIBRATION_CYCLE_HZ!r}",
                                         f"plant_sim.publish_rate_hz={DEMO_CALIBRATION_CYCLE_HZ!r}"))
     began = time.monotonic()
@@ -684,7 +690,8 @@ def run_mismatched(options: DemoOptions, log: Callable[[str], None],
             log(f"mismatched graph up (plant: {robot.name}): {', '.join(runner.alive())}")
 
             def run_round(closed: bool, **parameters) -> None:
-                conductor.set_planner_parameters(correction_enabled=closed, adaptation_enabled=closed, **parameters)
+                conductor.set_node_parameters(PLANNER_NODE, correction_enabled=closed, adaptation_enabled=closed,
+                                              **parameters)
                 for target in targets:
                     _trial(conductor, target, result["refusals"])
 
@@ -722,8 +729,10 @@ def run_nori(options: DemoOptions, log: Callable[[str], None]) -> dict:
         "plant_sim": {"model": "nori-pull-only", "camera_rate_hz": options.camera_rate_hz},
         # Each of Nori's motors winds one end of its tendon and pays out the other (paper 000, §V.A): its
         # current is the difference of two tensions, which the one-cable tension monitor cannot judge.
-        "dynamixel_driver": {"ids": [1, 2], "joint_names": list(NORI_JOINTS), "tension_monitor": False},
+        "dynamixel_driver": {"ids": [1, 2], "joint_names": list(NORI_JOINTS), "tension_monitor": False,
+                             "cycle_rate_hz": options.nori_cycle_hz},
     }, exclude=("saccade_planner",))
+    profile = profile.with_parameter("plant_sim", "publish_rate_hz", options.nori_cycle_hz)
     # Beside the six-cable graph: its plant and driver on the other two cores' turns.
     profile = profile.with_cpus("plant_sim", (1,)).with_cpus("dynamixel_driver", (0,))
     result = {"bag": str(bag), "model": "nori-pull-only", "amplitude_deg": options.amplitude_deg,
@@ -905,10 +914,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--mismatch-calibration", type=Path, default=None, metavar="YAML",
                         help="a calibration of the mismatched robot: run its round once more with the planner "
                              "planning with it (after calibration)")
-    parser.add_argument("--mismatch-calibrate", action="store_true",
+    parser.add_argument("--mismatch-calibrate", action=argparse.BooleanOptionalAction, default=defaults.mismatch_calibrate,
                         help="calibrate the mismatched robot through DDS (eye-calibrate-graph's run on a demo-sized "
                              "posture set, static fit), then run its round once more with that calibration "
-                             "(after calibration; `make demo-calibrated`)")
+                             "(after calibration; default on)")
     parser.add_argument("--real-time", action="store_true",
                         help="run the graphs on the host's clock, not in lockstep (timing experiments)")
     args = parser.parse_args(argv)
