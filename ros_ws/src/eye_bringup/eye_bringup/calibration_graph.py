@@ -18,7 +18,9 @@ The same conductor runs both profiles (:func:`calibrate_through_graph`):
    ``eye/motor_trajectory``, one plan per posture, each sent :data:`SEND_LEAD_S` before it starts.
    In the ``sim`` profile the conductor is a gate of the lockstep plant and releases simulated time
    (:class:`eye_bringup.demo.Conductor`), so the run is the same on any machine; on ``hardware`` it
-   runs on the host's clock. A latched driver fault or a plan the driver refused ends the run at
+   runs on the host's clock. With ``frames_in_windows_only`` (sim in lockstep, static fit: the demo's) the
+   conductor also stops the plant camera's acquisition but around each hold's end, where the extraction's
+   window lies (the plant's ``camera_acquiring``). A latched driver fault or a plan the driver refused ends the run at
    once (nothing is fitted), as does Ctrl-C; the graph always stops in its shutdown order (the
    driver first: torque off);
 3. stops the graph, checks that the recorder closed the bag cleanly, and runs the fit of

@@ -19,7 +19,7 @@ to a rosbag2 bag by the graph's ``recorder`` and analysed by :mod:`eye_bringup.a
    holds two fake motors, and the motors follow the position paths (34) ``--cycles`` times and
    (35) ``--inverse-cycles`` times with amplitude θ̄ = ``--amplitude-deg``. After each cycle
    the eye rests for :data:`REST_S` and the torsion measured from the camera is set against
-   the plant's truth.
+   the plant's truth. Its bus cycle and lockstep tick run at ``nori_cycle_hz`` (:class:`DemoOptions`).
 
 The programmes themselves (the walk's targets, the closed motor path, Nori's paths) are pure
 functions: :func:`eye_controller.targets.saccade_walk` and :mod:`eye_bringup.demo_programmes`.
@@ -115,9 +115,12 @@ SETTLE_S = BATCH_SETTLE_S
 SETTLED_ANGLE_RAD = math.radians(0.01)
 SETTLED_WINDOW_S = 0.1
 #: Rest of Nori's eye after each cycle, once its motors are back, before its torsion is read, s.
-REST_S = 0.5
+REST_S = 0.1
 #: Truth samples kept to match vision estimates by stamp (5 s at the plant's 200 Hz).
 TRUTH_HISTORY = 1000
+#: Niceness of Nori's segment (its graph and analysis) in ``eye-demo``: it is done long before the six-cable graph
+#: and the mismatched robot's calibration, which the demo's length waits for, and gives them its share of the cores.
+NORI_NICENESS = 5
 #: Tendon names of Nori's eye, as the plant's two-tendon model expects them.
 NORI_JOINTS = ("tendon_1", "tendon_2")
 #: The profile's planner node, and the eye's state it needs before it takes a target.
@@ -470,10 +473,10 @@ class Conductor(Node):
 @dataclasses.dataclass
 class DemoOptions:
     out: Path
-    saccades: int = 50
+    saccades: int = 30
     seed: int = 0
     loop_deg: float = 15.0
-    loop_cycles: int = 2
+    loop_cycles: int = 1
     loop_speed_rad_s: float = 1.5
     cycles: int = 5
     inverse_cycles: int = 5
@@ -831,6 +834,12 @@ def _run_and_analyse(run: Callable[[DemoOptions, Callable[[str], None]], dict], 
     return result
 
 
+def _niced(niceness: int, run: Callable, *args):
+    """``run(*args)`` in this (worker) process and the graph processes it starts, ``niceness`` below the rest."""
+    os.nice(niceness)
+    return run(*args)
+
+
 def run_mismatched_segment(options: DemoOptions, domain_id: int, began: float) -> dict:
     """The mismatched robot's run and its analysis in DDS domain ``domain_id``; beside it, in a process and domain
     of its own (``domain_id + 2``), its calibration through DDS (:func:`calibrate_mismatched`), unless
@@ -942,10 +951,13 @@ def main(argv: list[str] | None = None) -> int:
     with ProcessPoolExecutor(max_workers=1, mp_context=spawn) as pool, \
             ProcessPoolExecutor(max_workers=1, mp_context=spawn) as head_pool, \
             ProcessPoolExecutor(max_workers=1, mp_context=spawn) as mismatch_pool:
-        head_run = head_pool.submit(run_head_segment, args.head_s, args.head_deg, args.seed, args.head_nice)
-        nori_run = pool.submit(_run_and_analyse, run_nori, options, nori_domain, began, "Nori's", "report_nori")
+        # The mismatched robot's segment first: its calibration through DDS is the longest chain but the six-cable
+        # graph's; Nori's graph, done long before either, at a lower priority (NORI_NICENESS).
         mismatch_run = (mismatch_pool.submit(run_mismatched_segment, options, mismatch_domain, began)
                         if options.mismatch_rounds > 0 else None)
+        nori_run = pool.submit(_niced, NORI_NICENESS, _run_and_analyse, run_nori, options, nori_domain, began,
+                               "Nori's", "report_nori")
+        head_run = head_pool.submit(run_head_segment, args.head_s, args.head_deg, args.seed, args.head_nice)
         six_cable = _run_and_analyse(run_six_cable, options, None, began, "the six-cable", "report_six_cable")
         nori = nori_run.result()
         head = head_run.result()
