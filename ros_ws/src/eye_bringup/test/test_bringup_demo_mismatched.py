@@ -15,7 +15,7 @@ from eye_description.frames import as_gaze_angles
 
 
 def test_the_demos_posture_set_brackets_its_targets_and_goes_to_the_driver_whole():
-    """`make demo-calibrated` calibrates the mismatched robot on a demo-sized posture set: every posture the
+    """`make demo` calibrates the mismatched robot on a demo-sized posture set: every posture the
     uncertainty screen keeps is held as planned and, where the screen keeps it, co-contracted right after (which
     tells the zero offsets from the geometry); the set spans every target of the demo's mismatched run in both
     gaze angles; enough postures remain for the fit beside the held-out ones; and the whole schedule, led in from
