@@ -47,8 +47,12 @@ def test_fake_motors_follow_the_planned_saccade(ros_run, probe, wait_for):
 
     driver = ros_run("eye_dynamixel_driver", "dynamixel_driver", "--ros-args", "-p", "port:=fake",
                      "-p", "cycle_rate_hz:=100.0", "-p", "tension_monitor:=false")  # motors without cables
-    # The plan starts 0.8 s after it is sent, so the planner's burst of CPU is over before the bus runs it.
-    planner = ros_run("eye_controller", "saccade_planner", "--ros-args", "-p", "start_delay_s:=0.8")
+    # The plan starts 0.8 s after it is sent, so the planner's burst of CPU is over before the bus runs it. The
+    # probe's orientation is a fixed stand-in at primary position, not the eye: the closed loop would take the
+    # landing from it as a miss of the whole saccade and send a corrective plan 0.3 s after this one's end, which
+    # moves the motors off its last command (it did, under load, before the check below).
+    planner = ros_run("eye_controller", "saccade_planner", "--ros-args", "-p", "start_delay_s:=0.8",
+                      "-p", "correction_enabled:=false", "-p", "adaptation_enabled:=false")
     wait_for(lambda: len(probe.states) > 20, TIMEOUT_S, "motor states from the fake bus")
     wait_for(lambda: probe.count_subscribers("eye/target_gaze") > 0, TIMEOUT_S, "the planner")
     orientation = QuaternionStamped()
