@@ -654,7 +654,8 @@ def calibrate_mismatched(options: DemoOptions, log: Callable[[str], None]) -> di
                              bag=options.out / "calibration_bag", robot_file=str(mismatched_robot(options)),
                              postures=DEMO_CALIBRATION_POSTURES, camera_rate_hz=DEMO_CALIBRATION_CAMERA_HZ,
                              real_time=options.real_time, log_dir=options.out / "logs_calibration", dynamic=False,
-                             min_postures=DEMO_CALIBRATION_MIN_POSTURES, frames_in_windows_only=True,
+                             min_postures=DEMO_CALIBRATION_MIN_POSTURES,
+                             frames_in_windows_only=not options.real_time,   # lockstep only: on time, to the tick
                              overrides=(f"dynamixel_driver.cycle_rate_hz={DEMO_CALIBRATION_CYCLE_HZ!r}",
                                         f"plant_sim.publish_rate_hz={DEMO_CALIBRATION_CYCLE_HZ!r}"))
     began = time.monotonic()
