@@ -633,7 +633,7 @@ DEMO_CALIBRATION_POSTURES = PostureSetConfig(spacing_deg=12.0, horizontal_deg=(-
 DEMO_CALIBRATION_MIN_POSTURES = 10
 #: The eye camera's rate while the demo calibrates, Hz: a frame every second tick of :data:`DEMO_CALIBRATION_CYCLE_HZ`,
 #: so every settled posture's window (0.2 s) gets five frames, where the extraction asks three
-#: (``eye_calibration.recording.ExtractionConfig``); it acquires only around those windows
+#: (``eye_calibration.recording.ExtractionConfig``); in lockstep it acquires only around those windows
 #: (``GraphCalibration.frames_in_windows_only``).
 DEMO_CALIBRATION_CAMERA_HZ = 25.0
 #: The bus cycle and the plant's lockstep tick while the demo calibrates, Hz (the sim profile's 200 Hz elsewhere):
