@@ -4,6 +4,7 @@ Usage::
 
     eye-calibrate run --robot robot.yaml --out calibration.yaml [--seed S] [--save-recording run.npz] --json
     eye-calibrate fit BAG|run.npz --out calibration.yaml --json
+    eye-calibrate vision-noise [--frames 6] --json
 
 - ``run``: offline, no DDS. The posture set (:mod:`eye_calibration.postures`) runs on the robot of
   ``--robot`` (a calibration overlay, e.g. from ``eye-sim perturb``): the nonlinear plant, its
@@ -11,6 +12,8 @@ Usage::
   Since the truth is known, the report also says which intervals hold it.
 - ``fit``: from a rosbag2 bag of a calibration run through the graph (:mod:`eye_calibration.bag`), or
   from a recording that ``run --save-recording`` kept (``.npz``), to refit the same data.
+- ``vision-noise``: the free-pose vision's error over the posture set on the nominal robot, rendered as
+  ``run`` renders: the measurement behind the vision's sensor model (:mod:`eye_calibration.vision_noise`).
 
 Both find the settled postures and transients in the data and run the same fit
 (:func:`eye_calibration.fit.calibrate`). A fit that does not converge, or data with too few
@@ -106,6 +109,12 @@ def fit(args) -> dict:
     return write_overlay(result, args.out, report)
 
 
+def vision_noise(args) -> dict:
+    from .vision_noise import measure
+
+    return measure(load_description(), args.frames)
+
+
 def write_overlay(result, out: str, report: dict) -> dict:
     """Write ``result``'s calibration overlay to ``out`` (YAML); ``report`` with ``out`` and ``converged``."""
     write_calibration(result.calibration, out, "Calibration of the robotic eye by eye-calibrate (issue 11).\n"
@@ -114,6 +123,13 @@ def write_overlay(result, out: str, report: dict) -> dict:
     report["out"] = out
     report["converged"] = True
     return report
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -129,6 +145,11 @@ def _parser() -> argparse.ArgumentParser:
     fit_parser = sub.add_parser("fit", help="calibrate from a bag of a calibration run")
     fit_parser.add_argument("bag", help="rosbag2 bag directory, or a recording from run --save-recording (.npz)")
     fit_parser.set_defaults(function=fit)
+    noise_parser = sub.add_parser("vision-noise", help="measure the free-pose vision's error over the posture set")
+    noise_parser.add_argument("--frames", type=_positive_int, default=6,
+                              help="frames averaged per posture, as a settled window")
+    noise_parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    noise_parser.set_defaults(function=vision_noise)
     for command in (run_parser, fit_parser):
         command.add_argument("--out", required=True, help="the calibration overlay to write (YAML)")
         command.add_argument("--json", action="store_true", help="print one JSON object on stdout")

@@ -10,10 +10,11 @@ every column of the Jacobian is in the same units.
 
 **Static fit** (:func:`fit_static`). For each settled posture the model's forward statics
 (:func:`eye_plant_sim.statics.rest_orientation`, paper 001 eq. 8) puts the eye where the measured
-spindle angles hold it; the residuals, each over its sensor's standard deviation
-(:mod:`eye_calibration.sensors`), are the vision's orientation (3) and camera position (3) and the
-six tensions read from the currents. ``scipy.optimize.least_squares`` (trust-region reflective)
-minimises them with the priors; the Jacobian is by forward differences. Each posture's statics
+spindle angles hold it; the residuals (:mod:`eye_calibration.sensors`) are the vision's orientation
+(3) and camera position (3), whitened together over all postures with their covariance (the free
+pose's, shared between nearby views, and the encoders' pulses through the statics), and the six
+tensions read from the currents, each over its standard deviation. ``scipy.optimize.least_squares``
+(trust-region reflective) minimises them with the priors; the Jacobian is by forward differences. Each posture's statics
 start from where the vision, corrected by the current camera mount and panel pose, puts the eye,
 so that an iterate can never carry a posture into another basin of the statics.
 
@@ -23,9 +24,9 @@ frames are defined by the parts (:mod:`eye_description.calibration`). Six residu
 common rotations of the head-point and insertion corrections at zero (to :data:`GAUGE_SIGMA_RAD`).
 
 **Variance components.** The sensors' stated standard deviations are estimates. After a first fit,
-each block's reduced χ² (vision per axis, camera position, tensions) rescales its standard deviation
-and the fit is repeated from there, so that no sensor is trusted more than its residuals allow
-(reported as ``variance_components``).
+each block's reduced χ² (the vision's pose, the tensions) rescales its standard deviation and the fit
+is repeated from there, so that no sensor is trusted more than its residuals allow (reported as
+``variance_components``).
 
 **Dynamic fit** (:func:`fit_dynamics`). With the static model fixed, the eye is simulated through
 each transient from rest at the previous posture, driven by the measured spindle angles
@@ -51,19 +52,21 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg import block_diag, solve_triangular
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from eye_description.calibration import (PRETENSION_HELD, Calibration, apply_calibration, calibrated_geometry,
-                                         common_rotation)
+                                         common_rotation, nominal_calibration)
 from eye_description.description import EyeDescription
 from eye_description.frames import MUSCLES
 from eye_plant_sim.dynamics import EyeModel, step
 from eye_plant_sim.statics import rest_orientation
 
 from .recording import SettledPosture, Transient
-from .sensors import (VISION_POSITION_SIGMA_M, VISION_ROTATION_SIGMA_RAD, VisionModel, current_tension_sigma_n,
-                      tension_from_current)
+from .sensors import (ENCODER_SIGMA_RAD, VISION_POSE_COVARIANCE, VISION_POSE_MEAN, VISION_ROTATION_SIGMA_RAD,
+                      VisionModel, current_tension_sigma_n, tension_from_current,
+                      vision_view_correlation)
 
 #: Settled postures the full procedure's fit needs, besides the held-out ones (a shorter procedure may ask fewer).
 MIN_FIT_POSTURES = 20
@@ -75,6 +78,8 @@ INSEPARABLE_VARIANCE = 0.25
 Z95 = 1.959963984540054
 #: Forward-difference step of the Jacobian, in prior standard deviations.
 JACOBIAN_STEP = 1e-4
+#: Spindle-angle step of the vision residual's sensitivity to the encoders, rad (the statics converge to 1e-12 rad).
+JACOBIAN_SPINDLE_STEP_RAD = 1e-5
 #: How tightly the frames' convention holds the common rotations of the geometry corrections at zero, rad.
 GAUGE_SIGMA_RAD = 1e-5
 #: Residual rows of the frames' convention: the head points' and the insertions' common rotations.
@@ -166,50 +171,90 @@ class StaticResiduals:
     def __init__(self, nominal: EyeDescription, postures: list[SettledPosture]):
         self.nominal = nominal
         self.data = _Posture.stack(postures)
-        self.vision = VisionModel(nominal.camera, nominal.panel)
+        self.vision = VisionModel(nominal.camera, nominal.panel, VISION_POSE_MEAN)
         self.tension_sigma_n = current_tension_sigma_n(nominal, self.data.approach)
         #: Each sensor block's standard deviation relative to the stated one (variance components, module doc).
-        self.scale = {block: np.ones(width) for block, width in (("vision", 3), ("position", 3), ("tension", 1))}
+        self.scale = {"pose": np.ones(1), "tension": np.ones(1)}
+        self.pose_whitening = self._pose_whitening()
+
+    def _pose_whitening(self) -> np.ndarray:
+        """``L`` (6P, 6P), lower triangular, with ``L Lᵀ`` the covariance of the stacked vision residuals: the free
+        pose's, shared between nearby views (:func:`~eye_calibration.sensors.vision_view_correlation` ⊗
+        :data:`VISION_POSE_COVARIANCE`), and the encoders' through the statics, ``σ_q² H Hᵀ`` per posture with
+        ``H`` the residual's sensitivity to its six spindle angles at the nominal model
+        (:mod:`eye_calibration.sensors`)."""
+        calibration = nominal_calibration(self.nominal)
+        rotations, base = self._pose_errors(calibration)
+        columns = []
+        for motor in range(6):
+            spindle = self.data.spindle_rad.copy()
+            spindle[:, motor] += JACOBIAN_SPINDLE_STEP_RAD
+            columns.append((self._pose_errors(calibration, rotations, spindle)[1] - base) / JACOBIAN_SPINDLE_STEP_RAD)
+        sensitivity = np.stack(columns, axis=-1)
+        covariance = np.kron(vision_view_correlation(self.data.vision_rotations), VISION_POSE_COVARIANCE)
+        covariance += block_diag(*(ENCODER_SIGMA_RAD ** 2 * sensitivity @ np.swapaxes(sensitivity, -1, -2)))
+        return np.linalg.cholesky(covariance)
 
     def variance_components(self, calibration: Calibration, unknowns: int) -> dict[str, np.ndarray]:
-        """Each block's (per-axis) reduced χ² at ``calibration``: its share of the redundancy assumed
-        proportional to its rows, bounded to [1/4, 16] (a variance-component estimate)."""
+        """Each block's reduced χ² at ``calibration``: its share of the redundancy assumed proportional to its
+        rows, bounded to [1/4, 16] (a variance-component estimate)."""
         blocks = self.blocks(calibration)
         rows = sum(blocks[name].size for name in self.scale)
         redundancy = 1.0 - unknowns / rows
-        return {name: np.clip(np.mean(blocks[name] ** 2, axis=0 if width > 1 else None) / redundancy, 0.25, 16.0)
-                * np.ones(width) for name, width in ((n, len(v)) for n, v in self.scale.items())}
+        return {name: np.clip(np.mean(blocks[name] ** 2) / redundancy, 0.25, 16.0) * np.ones(1) for name in self.scale}
 
     def rescale(self, components: dict[str, np.ndarray]) -> None:
         """Take the sensors' standard deviations as the stated ones times the square roots of ``components``."""
         self.scale = {name: self.scale[name] * np.sqrt(components[name]) for name in self.scale}
 
-    def predict(self, calibration: Calibration, start: np.ndarray | None = None):
-        """Rest orientations (P, 3, 3), model tensions (P, 6), the vision's report and camera centres."""
+    def predict(self, calibration: Calibration, start: np.ndarray | None = None, spindle: np.ndarray | None = None):
+        """Rest orientations (P, 3, 3), model tensions (P, 6), the vision's report and camera centres, on the
+        measured spindle angles or on ``spindle`` (P, 6)."""
+        spindle = self.data.spindle_rad if spindle is None else spindle
         description = apply_calibration(self.nominal, calibration)
         model = EyeModel.from_description(description)
-        rotations, _ = rest_orientation(model, self.data.spindle_rad,
+        rotations, _ = rest_orientation(model, spindle,
                                         self.vision.true_orientation(self.data.vision_rotations, calibration)
                                         if start is None else start)
-        tensions = model.tensions(rotations, self.data.spindle_rad)
+        tensions = model.tensions(rotations, spindle)
         reported, centres = self.vision.predict(rotations, calibration.value("camera.mount_rotation"),
                                                 calibration.value("panel.rotation_correction"),
                                                 calibration.value("panel.position_correction"))
         return rotations, tensions, reported, centres
 
+    def _pose_errors(self, calibration: Calibration, start: np.ndarray | None = None,
+                     spindle: np.ndarray | None = None):
+        """The rest orientations (P, 3, 3) and the vision's residual (P, 6): rotation (rad) and centre (m)."""
+        rotations, _, reported, centres = self.predict(calibration, start, spindle)
+        return rotations, self._pose_residual(reported, centres)
+
+    def _pose_residual(self, reported: np.ndarray, centres: np.ndarray) -> np.ndarray:
+        rotation = Rotation.from_matrix(np.swapaxes(reported, -1, -2) @ self.data.vision_rotations).as_rotvec()
+        return np.concatenate([rotation, self.data.camera_in_panel_m - centres], axis=1)
+
+    def errors(self, calibration: Calibration, start: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """The residuals in their units: ``rotation`` (P, 3) rad, ``centre`` (P, 3) m, ``tension`` (P, 6) N."""
+        return self.errors_and_rest(calibration, start)[0]
+
+    def errors_and_rest(self, calibration: Calibration, start: np.ndarray | None = None):
+        """:meth:`errors` and the rest orientations (P, 3, 3) they were computed at."""
+        rotations, tensions, reported, centres = self.predict(calibration, start)
+        pose = self._pose_residual(reported, centres)
+        measured = tension_from_current(self.nominal, calibration.value("muscles.current_to_tension"),
+                                        self.data.current_a, self.data.approach)
+        return {"rotation": pose[:, :3], "centre": pose[:, 3:], "tension": measured - tensions}, rotations
+
     def blocks(self, calibration: Calibration, start: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        """Normalised residuals by sensor: ``vision`` (P, 3), ``position`` (P, 3), ``tension`` (P, 6)."""
+        """Normalised residuals by sensor: ``pose`` (P, 6, whitened together), ``tension`` (P, 6), ``frames`` (6,)."""
         return self.blocks_and_rest(calibration, start)[0]
 
     def blocks_and_rest(self, calibration: Calibration, start: np.ndarray | None = None):
         """:meth:`blocks` and the rest orientations (P, 3, 3) they were computed at."""
-        rotations, tensions, reported, centres = self.predict(calibration, start)
-        vision = Rotation.from_matrix(np.swapaxes(reported, -1, -2) @ self.data.vision_rotations).as_rotvec()
-        measured = tension_from_current(self.nominal, calibration.value("muscles.current_to_tension"),
-                                        self.data.current_a, self.data.approach)
-        return {"vision": vision / (VISION_ROTATION_SIGMA_RAD * self.scale["vision"]),
-                "position": (self.data.camera_in_panel_m - centres) / (VISION_POSITION_SIGMA_M * self.scale["position"]),
-                "tension": (measured - tensions) / (self.tension_sigma_n * self.scale["tension"]),
+        errors, rotations = self.errors_and_rest(calibration, start)
+        pose = np.concatenate([errors["rotation"], errors["centre"]], axis=1)
+        whitened = solve_triangular(self.pose_whitening, pose.ravel(), lower=True).reshape(pose.shape)
+        return {"pose": whitened / self.scale["pose"],
+                "tension": errors["tension"] / (self.tension_sigma_n * self.scale["tension"]),
                 "frames": self.frames(calibration) / GAUGE_SIGMA_RAD}, rotations
 
     def frames(self, calibration: Calibration) -> np.ndarray:
@@ -322,7 +367,7 @@ def fit_static(nominal: EyeDescription, prior: Calibration, postures: list[Settl
 
     stage = fit()
     if stage.converged:
-        residuals.rescale(residuals.variance_components(calibration_from(stage.x, parameters, prior), len(parameters)))
+        residuals.rescale(residuals.variance_components(overlay(stage.x), len(parameters)))
         stage = fit(stage.x)
     return stage, residuals
 
@@ -334,7 +379,7 @@ class DynamicResiduals:
                  dt_s: float = 1e-3):
         self.nominal, self.dt_s = nominal, dt_s
         self.transients = transients
-        self.vision = VisionModel(nominal.camera, nominal.panel)
+        self.vision = VisionModel(nominal.camera, nominal.panel, VISION_POSE_MEAN)
         self.steps = max(int(math.ceil(t.motor_times_s[-1] / dt_s)) for t in transients) + 1
         grid = np.arange(self.steps) * dt_s
         self.spindles = np.stack([np.column_stack([np.interp(grid, t.motor_times_s, t.spindle_rad[:, m])
@@ -552,11 +597,10 @@ def _held_out(nominal: EyeDescription, prior: Calibration, calibration: Calibrat
     residuals = StaticResiduals(nominal, postures)
 
     def summary(overlay):
-        blocks = residuals.blocks(overlay)
-        return {"vision_rms_deg": float(np.degrees(np.sqrt(np.mean((blocks["vision"] * VISION_ROTATION_SIGMA_RAD) ** 2)))),
-                "vision_max_deg": float(np.degrees(np.max(np.linalg.norm(blocks["vision"] * VISION_ROTATION_SIGMA_RAD,
-                                                                         axis=1)))),
-                "camera_position_rms_mm": float(1e3 * VISION_POSITION_SIGMA_M * np.sqrt(np.mean(blocks["position"] ** 2))),
-                "tension_rms_n": float(np.sqrt(np.mean((residuals.tension_sigma_n * blocks["tension"]) ** 2)))}
+        errors = residuals.errors(overlay)
+        return {"vision_rms_deg": float(np.degrees(np.sqrt(np.mean(errors["rotation"] ** 2)))),
+                "vision_max_deg": float(np.degrees(np.max(np.linalg.norm(errors["rotation"], axis=1)))),
+                "camera_position_rms_mm": float(1e3 * np.sqrt(np.mean(errors["centre"] ** 2))),
+                "tension_rms_n": float(np.sqrt(np.mean(errors["tension"] ** 2)))}
 
     return {"count": len(postures), "calibrated": summary(calibration), "nominal": summary(prior)}

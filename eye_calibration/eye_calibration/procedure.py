@@ -32,7 +32,7 @@ from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
 from eye_controller.execution import NonlinearPlant, PlantBatch
-from eye_description.calibration import nominal_current_to_tension
+from eye_description.calibration import nominal_calibration, nominal_current_to_tension
 from eye_description.description import EyeDescription
 from eye_dynamixel_driver import units
 from eye_plant_sim.eye_camera import EyeCamera
@@ -41,7 +41,7 @@ from eye_vision.markers import MarkerOrientation
 
 from .postures import Schedule
 from .recording import Recording
-from .sensors import camera_in_panel
+from .sensors import VisionModel, camera_in_panel
 
 
 @dataclass(frozen=True)
@@ -125,13 +125,22 @@ def _run_chunked(batch: PlantBatch, goals: np.ndarray, chunk: int, progress: boo
     return {key: np.concatenate([part[key] for part in parts], axis=1) for key in parts[0]}
 
 
+def _robot_camera(robot: EyeDescription, config: OfflineConfig) -> EyeCamera:
+    """The robot's eye camera with its real mount and panel, rendered as the plant node does (its defaults)."""
+    return EyeCamera(robot.camera, robot.panel, noise_sigma=config.camera_noise_sigma,
+                     blur_px=config.camera_blur_px, supersample=1, seed=config.seed)
+
+
+def _free_pose(nominal: EyeDescription) -> MarkerOrientation:
+    """The calibration's vision: the free marker pose, assuming ``nominal``'s camera and panel."""
+    return MarkerOrientation(nominal.camera.camera_matrix, nominal.camera.distortion, nominal.panel,
+                             nominal.camera.R_eye_camera, nominal.camera.t_eye_camera, fixed_centre=False)
+
+
 def _camera(robot: EyeDescription, nominal: EyeDescription, times: np.ndarray, rotations: np.ndarray,
             frame_times: np.ndarray, config: OfflineConfig):
     """Render the robot's camera at ``frame_times`` and estimate the free marker pose of each frame."""
-    camera = EyeCamera(robot.camera, robot.panel, noise_sigma=config.camera_noise_sigma,
-                       blur_px=config.camera_blur_px, supersample=1, seed=config.seed)
-    vision = MarkerOrientation(nominal.camera.camera_matrix, nominal.camera.distortion, nominal.panel,
-                               nominal.camera.R_eye_camera, nominal.camera.t_eye_camera, fixed_centre=False)
+    camera, vision = _robot_camera(robot, config), _free_pose(nominal)
     found_times, found_rotations, found_positions = [], [], []
     for time_s in frame_times:
         index = int(np.searchsorted(times, time_s - 1e-9))
@@ -144,3 +153,28 @@ def _camera(robot: EyeDescription, nominal: EyeDescription, times: np.ndarray, r
             found_positions.append(camera_in_panel(estimate.R_camera_panel, estimate.t_camera_panel))
     return (np.array(found_times), np.array(found_rotations).reshape(-1, 3, 3),
             np.array(found_positions).reshape(-1, 3))
+
+
+def vision_pose_errors(robot: EyeDescription, nominal: EyeDescription, rotations: np.ndarray, frames: int,
+                       config: OfflineConfig = OfflineConfig()) -> np.ndarray:
+    """The free-pose vision's error at eye orientations (P, 3, 3) of ``robot`` (its camera mount and panel as its
+    calibration overlay has them; the nominal robot when it has none), the pipeline assuming ``nominal``'s. Each
+    posture's is the mean of ``frames`` frames as a settled window gives: (P, 6), the rotation error about the
+    eye's x, y, z (rad) and the camera centre's in the panel frame (m), against what
+    :class:`~eye_calibration.sensors.VisionModel` predicts, as the fit's residuals. A posture whose frames all
+    lose the markers is left out."""
+    camera, vision = _robot_camera(robot, config), _free_pose(nominal)
+    overlay = robot.calibration if robot.calibration is not None else nominal_calibration(nominal)
+    predicted, centres = VisionModel(nominal.camera, nominal.panel).predict(
+        rotations, overlay.value("camera.mount_rotation"), overlay.value("panel.rotation_correction"),
+        overlay.value("panel.position_correction"))
+    rows = []
+    for rotation, expected, centre in zip(np.asarray(rotations, dtype=float), predicted, centres):
+        estimates = [vision.estimate(camera.render(Rotation.from_matrix(rotation))) for _ in range(frames)]
+        estimates = [estimate for estimate in estimates if estimate is not None]
+        if not estimates:
+            continue
+        reported = Rotation.from_matrix([estimate.rotation.as_matrix() for estimate in estimates]).mean()
+        seen = np.mean([camera_in_panel(e.R_camera_panel, e.t_camera_panel) for e in estimates], axis=0)
+        rows.append(np.concatenate([(Rotation.from_matrix(expected).inv() * reported).as_rotvec(), seen - centre]))
+    return np.array(rows).reshape(-1, 6)

@@ -11,17 +11,32 @@
   fixed-centre estimator, which the vision node uses by default and which is more precise on a
   calibrated robot, is not used here: on a robot whose panel is 5 mm off, its view cannot be
   explained with the nominal panel at all (3–6 px RMS; the node then rejects every frame).
-  Its noise (:data:`VISION_ROTATION_SIGMA_RAD`, :data:`VISION_POSITION_SIGMA_M`) is mostly a bias
-  that depends on the posture (the frames of one posture agree within 0.004°), so averaging a
-  posture's frames does not shrink it, and the fit uses it per posture. Measured against the truth
-  of a perturbed robot's calibration run (59 settled postures, each the mean of 6–7 frames, noise 2
-  grey levels and 0.7 px blur as the plant node renders; it includes the encoders' rounding of
-  the spindle angles the fit takes as exact): RMS 0.019°, 0.034°, 0.030° about the eye's x, y, z
-  axes, and 0.14 mm in position (on 40 single frames of the nominal robot over the workspace:
-  0.011°, 0.031°, 0.026° and 0.12–0.16 mm). The fit rescales them to its own residuals
-  (:mod:`eye_calibration.fit`, variance components).
+  Its error per posture is one error of six numbers, not six errors: the rotation about the eye's y and
+  z axes is 0.96 correlated with the camera centre's error along the panel's x and y (a planar target seen
+  from 0.1 m: a small turn of the camera and a shift across the view move the image almost alike, and the
+  free pose splits the image's error between them; :mod:`eye_vision.markers`). Given the centre's error,
+  the rotation's is 0.008° about each axis, where alone it is 0.008°, 0.031°, 0.031°. It is mostly a
+  bias that depends on the view (the frames of one posture agree within 0.004°), so averaging a
+  posture's frames does not shrink it, and two postures near each other share part of it: in the
+  whitened errors, 0.39 for views 0.2–4° apart, decaying as ``exp(−Δ/12.5°)`` (about 0.2 for the posture
+  set's pairs within 13°, nothing beyond 25°). The fit whitens all postures' six numbers together with
+  that covariance (:func:`vision_view_correlation` ⊗ :data:`VISION_POSE_COVARIANCE`), after taking off
+  the estimator's mean error (:data:`VISION_POSE_MEAN`: 0.004° about y, 0.03–0.04 mm in the centre;
+  the same within 0.03 mm on five perturbed robots, whose camera and panel are off). Treated as six
+  independent errors per posture and independent postures, the same errors had put every calibrated
+  robot's panel x position outside its 95 % interval (eye_calibration/README.md). Measured by
+  ``eye-calibrate vision-noise`` (:mod:`eye_calibration.vision_noise`) on the nominal robot at the
+  posture set's 68 orientations, each the mean of 6 frames, noise 2 grey levels and 0.7 px blur as the
+  plant node renders. The fit rescales it to its own residuals (:mod:`eye_calibration.fit`, variance
+  components).
 - **Encoders**: Present Position in whole pulses (4096 a turn): a uniform error of ±½ pulse,
-  ``σ = pulse/√12`` (0.025°), which the fit takes as exact (its effect is inside the vision's figures above).
+  ``σ = pulse/√12`` (:data:`ENCODER_SIGMA_RAD`, 0.025°). The fit takes the spindle angles as measured
+  and carries their error into the vision's residuals through the statics (the rest orientation's
+  sensitivity to each spindle angle: 0.007–0.009° of eye rotation per axis, the median over a
+  perturbed robot's calibration run, as large as the vision's own error once its centre is known). The transients' rows,
+  rotation alone, use :data:`VISION_ROTATION_SIGMA_RAD`, measured with the encoders' effect inside: on
+  a perturbed robot's calibration run (59 settled postures against the truth) RMS 0.019°, 0.034°,
+  0.030° about the eye's x, y, z.
 - **Currents**: Present Current in units of 2.69 mA, and between current and tension the motor
   model's Coulomb friction (:mod:`eye_plant_sim.motor`). A servo at rest holds its load with a
   friction anywhere in its band ``±τc``; it sits at the band's limit against its last motion only
@@ -44,12 +59,33 @@ import numpy as np
 
 from eye_description.camera import CameraSpec, PanelSpec
 from eye_description.description import EyeDescription
+from eye_dynamixel_driver import units
 from eye_plant_sim import so3
 
-#: Standard deviation of the free-pose marker orientation per posture, rad, about the eye's x, y, z axes.
+#: Standard deviations of the free-pose error per posture (module doc): rotation about the eye's x, y, z (rad),
+#: camera centre along the panel's x, y, z (m).
+VISION_POSE_SIGMA = np.concatenate([np.radians([0.0076, 0.0309, 0.0309]), [0.160e-3, 0.133e-3, 0.092e-3]])
+#: Their mean, the estimator's bias, in the same order (module doc).
+VISION_POSE_MEAN = np.concatenate([np.radians([-0.0003, -0.0041, -0.0021]), [-0.036e-3, -0.030e-3, 0.039e-3]])
+#: Their correlation, in the same order (module doc).
+VISION_POSE_CORRELATION = np.array([
+    [1.00, 0.01, 0.12, 0.13, -0.04, 0.18],
+    [0.01, 1.00, -0.11, -0.14, 0.96, 0.45],
+    [0.12, -0.11, 1.00, 0.96, -0.13, 0.12],
+    [0.13, -0.14, 0.96, 1.00, -0.16, -0.01],
+    [-0.04, 0.96, -0.13, -0.16, 1.00, 0.41],
+    [0.18, 0.45, 0.12, -0.01, 0.41, 1.00]])
+#: Covariance of the free-pose error per posture about its mean, (rad, rad, rad, m, m, m)².
+VISION_POSE_COVARIANCE = VISION_POSE_CORRELATION * np.outer(VISION_POSE_SIGMA, VISION_POSE_SIGMA)
+#: Fraction of the free-pose error that a posture shares with views near it, and the eye rotation over which
+#: that share decays, ``exp(−Δ/ℓ)`` (deg): the error is a smooth function of the view besides its local part.
+VISION_SHARED_FRACTION = 0.39
+VISION_CORRELATION_DEG = 12.5
+#: Standard deviation of the orientation alone, with the encoders' effect, rad, about the eye's x, y, z
+#: (the transients' rows).
 VISION_ROTATION_SIGMA_RAD = np.radians([0.019, 0.034, 0.030])
-#: Standard deviation of the camera's centre in the panel frame per posture, m (each axis).
-VISION_POSITION_SIGMA_M = 0.16e-3
+#: Standard deviation of a spindle angle read from Present Position at rest, rad: ±½ pulse, uniform.
+ENCODER_SIGMA_RAD = units.RAD_PER_PULSE / np.sqrt(12.0)
 
 
 #: Standard deviation of a tension read from Present Current at rest with the approach known, N (module doc).
@@ -74,11 +110,15 @@ def tension_from_current(description: EyeDescription, current_to_tension, curren
 class VisionModel:
     """The free-pose marker estimator's report for true eye orientations (module doc).
 
-    ``camera`` and ``panel`` are those the estimator assumes (the nominal description).
+    ``camera`` and ``panel`` are those the estimator assumes (the nominal description). ``mean_error`` (6,),
+    rotation (rad) and centre (m) as :data:`VISION_POSE_MEAN`, is the estimator's bias the report includes
+    (none: the geometry alone).
     """
 
-    def __init__(self, camera: CameraSpec, panel: PanelSpec):
+    def __init__(self, camera: CameraSpec, panel: PanelSpec, mean_error=None):
         self.camera, self.panel = camera, panel
+        self.mean_error = np.zeros(6) if mean_error is None else np.asarray(mean_error, dtype=float)
+        self._bias_rotation = so3.exp(self.mean_error[:3])
 
     def predict(self, rotations: np.ndarray, mount_rotation, panel_rotation, panel_position):
         """Reported orientations (P, 3, 3) and camera centres in the panel frame (P, 3), m, for eye
@@ -87,10 +127,10 @@ class VisionModel:
         rotations = np.asarray(rotations, dtype=float)
         mount = so3.exp(self.camera.R_eye_camera @ np.asarray(mount_rotation, dtype=float))
         turn = so3.exp(np.asarray(panel_rotation, dtype=float))
-        reported = turn.T @ rotations @ mount
+        reported = turn.T @ rotations @ mount @ self._bias_rotation
         R_head_panel = turn @ self.panel.R_head_panel
         centre = rotations @ self.camera.t_eye_camera - self.panel.t_head_panel - np.asarray(panel_position, dtype=float)
-        return reported, centre @ R_head_panel
+        return reported, centre @ R_head_panel + self.mean_error[3:]
 
 
     def true_orientation(self, reported: np.ndarray, calibration) -> np.ndarray:
@@ -98,7 +138,18 @@ class VisionModel:
         camera mount and panel rotation (its inverse)."""
         mount = so3.exp(self.camera.R_eye_camera @ np.asarray(calibration.value("camera.mount_rotation"), dtype=float))
         turn = so3.exp(np.asarray(calibration.value("panel.rotation_correction"), dtype=float))
-        return turn @ np.asarray(reported, dtype=float) @ mount.T
+        return turn @ np.asarray(reported, dtype=float) @ self._bias_rotation.T @ mount.T
+
+
+def vision_view_correlation(rotations: np.ndarray) -> np.ndarray:
+    """Correlation (P, P) of the free-pose errors of postures at eye orientations (P, 3, 3): ``1`` on the
+    diagonal, ``a exp(−Δ/ℓ)`` between two postures ``Δ`` apart (:data:`VISION_SHARED_FRACTION`,
+    :data:`VISION_CORRELATION_DEG`; module doc)."""
+    rotations = np.asarray(rotations, dtype=float)
+    relative = np.einsum("pji,qjk->pqik", rotations, rotations)
+    cosine = np.clip((np.trace(relative, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    shared = VISION_SHARED_FRACTION * np.exp(-np.degrees(np.arccos(cosine)) / VISION_CORRELATION_DEG)
+    return shared + (1.0 - VISION_SHARED_FRACTION) * np.eye(len(rotations))
 
 
 def camera_in_panel(R_camera_panel: np.ndarray, t_camera_panel: np.ndarray) -> np.ndarray:

@@ -12,8 +12,8 @@ from eye_calibration.fit import (DATA_RANK_TOLERANCE, FRAME_CONSTRAINTS, Calibra
                                  StaticResiduals, _forward_difference, _true_change, calibrate, calibration_from,
                                  fit_parameters, identifiability)
 from eye_calibration.recording import SettledPosture
-from eye_calibration.sensors import (CURRENT_TENSION_SIGMA_N, VISION_POSITION_SIGMA_M, VISION_ROTATION_SIGMA_RAD,
-                                     VisionModel, friction_tension_n)
+from eye_calibration.sensors import (CURRENT_TENSION_SIGMA_N, VISION_POSE_COVARIANCE, VISION_POSE_SIGMA, VisionModel,
+                                     friction_tension_n)
 from eye_controller.plant_models import PlantModels
 from eye_description.calibration import apply_calibration, nominal_calibration
 from eye_description.description import load_description
@@ -47,19 +47,30 @@ def _settled_postures(description, truth, rng, grid_deg=12):
     reported, centres = VisionModel(description.camera, description.panel).predict(
         rest, truth.value("camera.mount_rotation"), truth.value("panel.rotation_correction"),
         truth.value("panel.position_correction"))
-    noise = Rotation.from_rotvec(rng.normal(size=(len(rest), 3)) * VISION_ROTATION_SIGMA_RAD).as_matrix()
+    pose_noise = rng.multivariate_normal(np.zeros(6), VISION_POSE_COVARIANCE, size=len(rest))
+    noise = Rotation.from_rotvec(pose_noise[:, :3]).as_matrix()
     approach = rng.choice([-1.0, 1.0], size=tensions.shape)
     gain = np.asarray(truth.value("muscles.current_to_tension"))
     currents = (tensions + approach * friction_tension_n(description)
                 + CURRENT_TENSION_SIGMA_N * rng.normal(size=tensions.shape)) / gain
-    return [SettledPosture((0.0, 0.2), u, i, r @ n, c + VISION_POSITION_SIGMA_M * rng.normal(size=3), 6, s)
-            for u, i, r, n, c, s in zip(commands, currents, reported, noise, centres, approach)]
+    return [SettledPosture((0.0, 0.2), u, i, r @ n, c + d, 6, s)
+            for u, i, r, n, c, d, s in zip(commands, currents, reported, noise, centres, pose_noise[:, 3:], approach)]
 
 
 def _only(calibration, names):
     """``calibration`` with every uncertainty outside ``names`` zero (those quantities held)."""
     return calibration.replaced(uncertainties={name: np.zeros_like(sigma) if name not in names else sigma
                                                for name, sigma in calibration.uncertainties.items()})
+
+
+def _small_fit(description):
+    """The small fit's truth (a perturbed robot's SMALL_FIT quantities, the rest nominal), prior and 20 postures."""
+    perturbed, _ = perturbed_robot(4, description=description)
+    truth = _only(perturbed, SMALL_FIT)
+    truth = truth.replaced({name: np.zeros_like(value) for name, value in truth.values.items()
+                            if name not in SMALL_FIT and np.ndim(value) and name != "muscles.pretension"})
+    prior = _only(nominal_calibration(description), SMALL_FIT)
+    return truth, prior, _settled_postures(description, truth, np.random.default_rng(0), grid_deg=16)
 
 
 def test_the_frames_convention_is_what_the_data_cannot_see(description):
@@ -87,12 +98,7 @@ def test_the_frames_convention_is_what_the_data_cannot_see(description):
 def test_the_static_fit_recovers_a_perturbed_robot_within_its_intervals(description):
     """A small fit (18 unknowns: per cable zero offset, stiffness, current constant) on 20 postures of a
     perturbed robot."""
-    perturbed, _ = perturbed_robot(4, description=description)
-    truth = _only(perturbed, SMALL_FIT)
-    truth = truth.replaced({name: np.zeros_like(value) for name, value in truth.values.items()
-                            if name not in SMALL_FIT and np.ndim(value) and name != "muscles.pretension"})
-    prior = _only(nominal_calibration(description), SMALL_FIT)
-    postures = _settled_postures(description, truth, np.random.default_rng(0), grid_deg=16)
+    truth, prior, postures = _small_fit(description)
     held_out = np.arange(len(postures)) % 5 == 4
     result = calibrate(description, prior, postures, [], held_out, "test", "test", truth=truth,
                        min_postures=len(postures) - np.count_nonzero(held_out))
@@ -104,7 +110,7 @@ def test_the_static_fit_recovers_a_perturbed_robot_within_its_intervals(descript
     assert np.mean([row["truth_in_interval"] for row in identified]) >= 0.8
     # Held-out postures: the calibrated model explains the vision within its noise; the nominal one does not.
     held = result.report["held_out_residuals"]
-    assert held["calibrated"]["vision_rms_deg"] < 2.5 * math.degrees(np.max(VISION_ROTATION_SIGMA_RAD))
+    assert held["calibrated"]["vision_rms_deg"] < 2.5 * math.degrees(np.max(VISION_POSE_SIGMA[:3]))
     assert held["nominal"]["vision_rms_deg"] > 5 * held["calibrated"]["vision_rms_deg"]
     # The calibrated model knows far better than the nominal one where its commands put the real eye.
     believed = EyeModel.from_description(apply_calibration(description, result.calibration))

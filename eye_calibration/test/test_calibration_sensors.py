@@ -8,8 +8,10 @@ from scipy.spatial.transform import Rotation
 
 from eye_calibration.postures import PostureSet, PostureSetConfig, approach_signs, believed_plant, schedule
 from eye_calibration.recording import ExtractionConfig, Recording, extract
-from eye_calibration.sensors import (CURRENT_TENSION_SIGMA_N, VISION_ROTATION_SIGMA_RAD, VisionModel, camera_in_panel,
+from eye_calibration.sensors import (CURRENT_TENSION_SIGMA_N, VISION_CORRELATION_DEG, VISION_POSE_SIGMA,
+                                     VISION_SHARED_FRACTION, VisionModel, camera_in_panel,
                                      friction_tension_n, tension_from_current)
+from eye_calibration.vision_noise import measure
 from eye_description.calibration import apply_calibration, nominal_calibration
 from eye_description.description import load_description
 from eye_plant_sim.eye_camera import EyeCamera
@@ -40,8 +42,31 @@ def test_vision_model_predicts_the_pipeline_on_a_robot_whose_camera_and_panel_ar
         bias = Rotation.from_matrix(rotation.as_matrix().T @ estimate.rotation.as_matrix()).magnitude()
         error = Rotation.from_matrix(predicted.T @ estimate.rotation.as_matrix()).as_rotvec()
         assert math.degrees(bias) > 0.5                      # the errors matter ...
-        assert np.all(np.abs(error) < 4 * VISION_ROTATION_SIGMA_RAD)   # ... and the model explains them
+        assert np.all(np.abs(error) < 4 * VISION_POSE_SIGMA[:3])      # ... and the model explains them
         assert np.linalg.norm(camera_in_panel(estimate.R_camera_panel, estimate.t_camera_panel) - centre) < 0.5e-3
+
+
+def test_the_free_pose_error_is_one_error_in_rotation_and_centre_shared_by_nearby_views(description):
+    """Measured over the posture set on the nominal robot (eye-calibrate vision-noise, single frames): the free
+    pose's rotation error about the eye's y and z follows its camera centre's error along the panel's x and y (a
+    turn of the camera and a shift across the view move the image almost alike), as VISION_POSE_COVARIANCE
+    states; the stated mean and covariance explain the errors; and postures share them as
+    vision_view_correlation says for their separation."""
+    measured = measure(description, frames=1)
+    correlation = np.array(measured["correlation"])
+    assert correlation[1, 4] > 0.8 and correlation[2, 3] > 0.8
+    # Once the centre's error is known, the rotation's about y and z is less than half of what it is alone.
+    given = np.array(measured["rotation_sd_given_centre_deg"])
+    assert np.all(given[1:] < np.array(measured["sd_deg_mm"])[1:3] / 2)
+    assert 0.5 < measured["stated_covariance_mean_square"] < 2.0
+    # Nearby views share about two fifths, within 13° about a fifth, beyond 25° nothing: averaging nearby
+    # postures does not shrink it.
+    assert measured["shared_fraction"] == pytest.approx(VISION_SHARED_FRACTION, abs=0.1)
+    assert VISION_CORRELATION_DEG / 2 < measured["correlation_length_deg"] < 2 * VISION_CORRELATION_DEG
+    for band in measured["shared_by_separation"]:
+        assert band["pairs"] > 100
+        assert band["measured"] == pytest.approx(band["stated"], abs=0.1)
+    assert measured["shared_by_separation"][0]["stated"] > 0.1
 
 
 @pytest.mark.parametrize("approach", [1.0, -1.0])
