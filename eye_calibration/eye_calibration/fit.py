@@ -26,7 +26,9 @@ common rotations of the head-point and insertion corrections at zero (to :data:`
 **Variance components.** The sensors' stated standard deviations are estimates. After a first fit,
 each block's reduced χ² (the vision's pose, the tensions) rescales its standard deviation and the fit
 is repeated from there, so that no sensor is trusted more than its residuals allow (reported as
-``variance_components``).
+``variance_components``). Before that, a tension reading more than the friction band off the first
+fit has its approach taken as unknown (its friction is not on its last motion's side; reported as
+``readings_with_friction_against_approach``).
 
 **Dynamic fit** (:func:`fit_dynamics`). With the static model fixed, the eye is simulated through
 each transient from rest at the previous posture, driven by the measured spindle angles
@@ -65,7 +67,7 @@ from eye_plant_sim.statics import rest_orientation
 
 from .recording import SettledPosture, Transient
 from .sensors import (ENCODER_SIGMA_RAD, VISION_POSE_COVARIANCE, VISION_POSE_MEAN, VISION_ROTATION_SIGMA_RAD,
-                      VisionModel, current_tension_sigma_n, tension_from_current,
+                      VisionModel, current_tension_sigma_n, friction_tension_n, tension_from_current,
                       vision_view_correlation)
 
 #: Settled postures the full procedure's fit needs, besides the held-out ones (a shorter procedure may ask fewer).
@@ -176,6 +178,8 @@ class StaticResiduals:
         #: Each sensor block's standard deviation relative to the stated one (variance components, module doc).
         self.scale = {"pose": np.ones(1), "tension": np.ones(1)}
         self.pose_whitening = self._pose_whitening()
+        #: Readings whose approach the fit took as unknown (:meth:`release_approach`).
+        self.released_approaches = 0
 
     def _pose_whitening(self) -> np.ndarray:
         """``L`` (6P, 6P), lower triangular, with ``L Lᵀ`` the covariance of the stacked vision residuals: the free
@@ -194,6 +198,16 @@ class StaticResiduals:
         covariance = np.kron(vision_view_correlation(self.data.vision_rotations), VISION_POSE_COVARIANCE)
         covariance += block_diag(*(ENCODER_SIGMA_RAD ** 2 * sensitivity @ np.swapaxes(sensitivity, -1, -2)))
         return np.linalg.cholesky(covariance)
+
+    def release_approach(self, calibration: Calibration) -> int:
+        """Take as unknown the approach of each reading whose tension misses ``calibration``'s by more than the
+        friction band ``τc/r_s``: its motor's friction is not on the side its last motion says (a reading on the
+        right side is within the register's resolution, :mod:`eye_calibration.sensors`). Returns how many."""
+        error = self.errors(calibration)["tension"]
+        released = (np.abs(error) > friction_tension_n(self.nominal)) & (self.data.approach != 0)
+        self.data.approach = np.where(released, 0.0, self.data.approach)
+        self.tension_sigma_n = current_tension_sigma_n(self.nominal, self.data.approach)
+        return int(np.count_nonzero(released))
 
     def variance_components(self, calibration: Calibration, unknowns: int) -> dict[str, np.ndarray]:
         """Each block's reduced χ² at ``calibration``: its share of the redundancy assumed proportional to its
@@ -367,6 +381,7 @@ def fit_static(nominal: EyeDescription, prior: Calibration, postures: list[Settl
 
     stage = fit()
     if stage.converged:
+        residuals.released_approaches = residuals.release_approach(overlay(stage.x))
         residuals.rescale(residuals.variance_components(overlay(stage.x), len(parameters)))
         stage = fit(stage.x)
     return stage, residuals
@@ -581,6 +596,7 @@ def calibrate(nominal: EyeDescription, prior: Calibration, postures: list[Settle
               "variance_components": {name: (value ** 2).tolist() for name, value in residuals.scale.items()},
               "transients": len(usable),
               "static": {"identifiability": identifiability(static), "evaluations": static.evaluations,
+                         "readings_with_friction_against_approach": residuals.released_approaches,
                          "parameters": parameter_table(static, truth)},
               "held_out_residuals": _held_out(nominal, prior, calibration, test_postures)}
     if dynamic is not None:

@@ -50,7 +50,10 @@
   ``τc/r_s`` when it is not. Without the approach (each posture reached by the ramp alone), the
   motors whose goal moved less than the band did not move, their friction stayed where earlier
   loads had left it, and the same comparison gave 0.57 N RMS with 5 % of readings 1.5–2.7 N off:
-  every stiffness came out 8–16 N/m low (eye_calibration/README.md).
+  every stiffness came out 8–16 N/m low (eye_calibration/README.md). With it, a motor can still
+  rest with its friction on the other side (a reading 2 ``τc/r_s`` off, 37 σ; one of 546 fitted
+  readings of a perturbed robot): the fit takes the approach of a reading more than ``τc/r_s``
+  off as unknown (:meth:`eye_calibration.fit.StaticResiduals.release_approach`).
 """
 
 from __future__ import annotations

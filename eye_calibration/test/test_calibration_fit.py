@@ -1,5 +1,6 @@
 """The fit recovers a robot from settled postures seen through the sensor models, says what it cannot see, and refuses bad data."""
 
+import dataclasses
 import json
 import math
 
@@ -128,6 +129,27 @@ def test_the_static_fit_recovers_a_perturbed_robot_within_its_intervals(descript
     # The overlay states posterior uncertainties, smaller than the priors where identified.
     stiffness_sigma = result.calibration.uncertainties["muscles.stiffness"]
     assert np.all(stiffness_sigma < prior.uncertainties["muscles.stiffness"])
+
+
+def test_a_reading_whose_friction_is_against_its_approach_is_taken_as_unknown(description):
+    """A motor whose friction at rest sits on the side opposite its last motion reads 2 τc/r_s (2.6 N) off the
+    model, 37 σ of the register's resolution: the fit takes that one reading's approach as unknown (σ τc/r_s) and
+    the tensions' reduced χ² stays that of the register's resolution, where one such reading among 120 would
+    make it 12 (measured with the release switched off)."""
+    truth, prior, postures = _small_fit(description)
+    flipped = postures[3]
+    band = 2 * friction_tension_n(description) / np.asarray(truth.value("muscles.current_to_tension"))[2]
+    current = flipped.current_a.copy()
+    current[2] -= flipped.approach[2] * band            # friction on the other side: the reading is 2 τc/r_s off
+    postures[3] = dataclasses.replace(flipped, current_a=current)
+    held_out = np.zeros(len(postures), dtype=bool)
+    result = calibrate(description, prior, postures, [], held_out, "test", "test", truth=truth,
+                       min_postures=len(postures))
+    assert result.report["static"]["readings_with_friction_against_approach"] == 1
+    assert result.report["variance_components"]["tension"][0] < 2.0
+    identified = [row for row in result.report["static"]["parameters"]
+                  if row["identified"] and "truth_in_interval" in row]
+    assert len(identified) >= 12 and np.mean([row["truth_in_interval"] for row in identified]) >= 0.8
 
 
 def test_too_few_postures_are_refused(description):
