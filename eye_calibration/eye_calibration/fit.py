@@ -12,7 +12,8 @@ every column of the Jacobian is in the same units.
 (:func:`eye_plant_sim.statics.rest_orientation`, paper 001 eq. 8) puts the eye where the measured
 spindle angles hold it; the residuals (:mod:`eye_calibration.sensors`) are the vision's orientation
 (3) and camera position (3), whitened together over all postures with their covariance (the free
-pose's, shared between nearby views, and the encoders' pulses through the statics), and the six
+pose's, shared between nearby views; the encoders' pulses and the settled eye's rest through the
+statics), and the six
 tensions read from the currents, each over its standard deviation. ``scipy.optimize.least_squares``
 (trust-region reflective) minimises them with the priors; the Jacobian is by forward differences. Each posture's statics
 start from where the vision, corrected by the current camera mount and panel pose, puts the eye,
@@ -62,13 +63,14 @@ from eye_description.calibration import (PRETENSION_HELD, Calibration, apply_cal
                                          common_rotation, nominal_calibration)
 from eye_description.description import EyeDescription
 from eye_description.frames import MUSCLES
+from eye_plant_sim import so3
 from eye_plant_sim.dynamics import EyeModel, step
 from eye_plant_sim.statics import rest_orientation
 
 from .recording import SettledPosture, Transient
-from .sensors import (ENCODER_SIGMA_RAD, VISION_POSE_COVARIANCE, VISION_POSE_MEAN, VISION_ROTATION_SIGMA_RAD,
-                      VisionModel, current_tension_sigma_n, friction_tension_n, tension_from_current,
-                      vision_view_correlation)
+from .sensors import (ENCODER_SIGMA_RAD, SETTLED_ROTATION_SIGMA_RAD, VISION_POSE_MEAN, VISION_POSE_VARIANCE,
+                      VISION_ROTATION_SIGMA_RAD, VisionModel, current_tension_sigma_n, friction_tension_n,
+                      tension_from_current, vision_view_correlation)
 
 #: Settled postures the full procedure's fit needs, besides the held-out ones (a shorter procedure may ask fewer).
 MIN_FIT_POSTURES = 20
@@ -80,8 +82,9 @@ INSEPARABLE_VARIANCE = 0.25
 Z95 = 1.959963984540054
 #: Forward-difference step of the Jacobian, in prior standard deviations.
 JACOBIAN_STEP = 1e-4
-#: Spindle-angle step of the vision residual's sensitivity to the encoders, rad (the statics converge to 1e-12 rad).
-JACOBIAN_SPINDLE_STEP_RAD = 1e-5
+#: Step of the vision residual's sensitivities to a spindle angle and to a turn of the eye, rad (the statics
+#: converge to 1e-12 rad).
+SENSITIVITY_STEP_RAD = 1e-5
 #: How tightly the frames' convention holds the common rotations of the geometry corrections at zero, rad.
 GAUGE_SIGMA_RAD = 1e-5
 #: Residual rows of the frames' convention: the head points' and the insertions' common rotations.
@@ -182,22 +185,31 @@ class StaticResiduals:
         self.released_approaches = 0
 
     def _pose_whitening(self) -> np.ndarray:
-        """``L`` (6P, 6P), lower triangular, with ``L Lᵀ`` the covariance of the stacked vision residuals: the free
-        pose's, shared between nearby views (:func:`~eye_calibration.sensors.vision_view_correlation` ⊗
-        :data:`VISION_POSE_COVARIANCE`), and the encoders' through the statics, ``σ_q² H Hᵀ`` per posture with
-        ``H`` the residual's sensitivity to its six spindle angles at the nominal model
-        (:mod:`eye_calibration.sensors`)."""
+        """``L`` (6P, 6P), lower triangular, with ``L Lᵀ`` the covariance of the stacked vision residuals
+        (:mod:`eye_calibration.sensors`): the free pose's, per component and shared between nearby views
+        (:func:`~eye_calibration.sensors.vision_view_correlation` ⊗ ``diag(VISION_POSE_VARIANCE)``); and per
+        posture the encoders' pulses and the settled eye's rest through the residual's sensitivities, at the
+        nominal model, to the six spindle angles (``σ_q² H Hᵀ``) and to a turn of the eye (``σ_s² G Gᵀ``)."""
         calibration = nominal_calibration(self.nominal)
         rotations, base = self._pose_errors(calibration)
         columns = []
         for motor in range(6):
             spindle = self.data.spindle_rad.copy()
-            spindle[:, motor] += JACOBIAN_SPINDLE_STEP_RAD
-            columns.append((self._pose_errors(calibration, rotations, spindle)[1] - base) / JACOBIAN_SPINDLE_STEP_RAD)
+            spindle[:, motor] += SENSITIVITY_STEP_RAD
+            columns.append((self._pose_errors(calibration, rotations, spindle)[1] - base) / SENSITIVITY_STEP_RAD)
         sensitivity = np.stack(columns, axis=-1)
-        covariance = np.kron(vision_view_correlation(self.data.vision_rotations), VISION_POSE_COVARIANCE)
-        covariance += block_diag(*(ENCODER_SIGMA_RAD ** 2 * sensitivity @ np.swapaxes(sensitivity, -1, -2)))
-        return np.linalg.cholesky(covariance)
+        turns = []
+        for axis in np.eye(3):
+            turned = rotations @ so3.exp(SENSITIVITY_STEP_RAD * axis)
+            reported, centres = self.vision.predict(turned, calibration.value("camera.mount_rotation"),
+                                                    calibration.value("panel.rotation_correction"),
+                                                    calibration.value("panel.position_correction"))
+            turns.append((self._pose_residual(reported, centres) - base) / SENSITIVITY_STEP_RAD)
+        turn = np.stack(turns, axis=-1)
+        local = (ENCODER_SIGMA_RAD ** 2 * sensitivity @ np.swapaxes(sensitivity, -1, -2)
+                 + SETTLED_ROTATION_SIGMA_RAD ** 2 * turn @ np.swapaxes(turn, -1, -2))
+        covariance = np.kron(vision_view_correlation(self.data.vision_rotations), np.diag(VISION_POSE_VARIANCE))
+        return np.linalg.cholesky(covariance + block_diag(*local))
 
     def release_approach(self, calibration: Calibration) -> int:
         """Take as unknown the approach of each reading whose tension misses ``calibration``'s by more than the

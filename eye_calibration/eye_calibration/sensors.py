@@ -11,32 +11,37 @@
   fixed-centre estimator, which the vision node uses by default and which is more precise on a
   calibrated robot, is not used here: on a robot whose panel is 5 mm off, its view cannot be
   explained with the nominal panel at all (3–6 px RMS; the node then rejects every frame).
-  Its error per posture is one error of six numbers, not six errors: the rotation about the eye's y and
-  z axes is 0.96 correlated with the camera centre's error along the panel's x and y (a planar target seen
-  from 0.1 m: a small turn of the camera and a shift across the view move the image almost alike, and the
-  free pose splits the image's error between them; :mod:`eye_vision.markers`). Given the centre's error,
-  the rotation's is 0.008° about each axis, where alone it is 0.008°, 0.031°, 0.031°. It is mostly a
-  bias that depends on the view (the frames of one posture agree within 0.004°), so averaging a
-  posture's frames does not shrink it, and two postures near each other share part of it: in the
-  whitened errors, 0.39 for views 0.2–4° apart, decaying as ``exp(−Δ/12.5°)`` (about 0.2 for the posture
-  set's pairs within 13°, nothing beyond 25°). The fit whitens all postures' six numbers together with
-  that covariance (:func:`vision_view_correlation` ⊗ :data:`VISION_POSE_COVARIANCE`), after taking off
-  the estimator's mean error (:data:`VISION_POSE_MEAN`: 0.004° about y, 0.03–0.04 mm in the centre;
-  the same within 0.03 mm on five perturbed robots, whose camera and panel are off). Treated as six
-  independent errors per posture and independent postures, the same errors had put every calibrated
-  robot's panel x position outside its 95 % interval (eye_calibration/README.md). Measured by
-  ``eye-calibrate vision-noise`` (:mod:`eye_calibration.vision_noise`) on the nominal robot at the
-  posture set's 68 orientations, each the mean of 6 frames, noise 2 grey levels and 0.7 px blur as the
-  plant node renders. The fit rescales it to its own residuals (:mod:`eye_calibration.fit`, variance
-  components).
+  Its error (``eye-calibrate vision-noise``, :mod:`eye_calibration.vision_noise`: the nominal robot at
+  the posture set's 68 orientations, each the mean of 6 frames, noise 2 grey levels and 0.7 px blur as
+  the plant node renders) is 0.008°, 0.031°, 0.031° about the eye's x, y, z and 0.16, 0.13, 0.09 mm in
+  the camera's centre (:data:`VISION_POSE_SIGMA`). It is mostly a bias that depends on the view (the
+  frames of one posture agree within 0.004°), so averaging a posture's frames does not shrink it:
+  - it has a mean (:data:`VISION_POSE_MEAN`: 0.004° about y, 0.03–0.04 mm; the same within 0.03 mm on
+    five perturbed robots, whose camera and panel are off), which the fit takes off;
+  - postures near each other share part of it: 0.34 of it (each component over its σ) for views
+    0.2–4° apart, decaying as ``exp(−Δ/9.6°)`` (:func:`vision_view_correlation`; about 0.2 for the
+    posture set's pairs within 13°, nothing beyond 25°), so the fit whitens all postures together;
+  - the rotation about y and z is 0.96 correlated with the centre along the panel's x and y (a turn
+    of the camera and a shift across the view move the image almost alike; :mod:`eye_vision.markers`):
+    given the centre, the rotation's error is 0.008° about every axis. The fit does not weigh by that
+    coupling. Weighted by it, the fit trusts ``rotation − B·centre`` to 0.008°, which the other errors
+    in the residual do not respect (they turn the eye and leave the centre: the encoders, the settled
+    eye against the statics); measured on five perturbed robots, calibrations weighted by it landed
+    worse beyond their postures and held the truth less often (eye_calibration/README.md). The
+    variances alone (:data:`VISION_POSE_VARIANCE`) are the weights.
+  The fit rescales them to its own residuals (:mod:`eye_calibration.fit`, variance components).
 - **Encoders**: Present Position in whole pulses (4096 a turn): a uniform error of ±½ pulse,
   ``σ = pulse/√12`` (:data:`ENCODER_SIGMA_RAD`, 0.025°). The fit takes the spindle angles as measured
   and carries their error into the vision's residuals through the statics (the rest orientation's
   sensitivity to each spindle angle: 0.007–0.009° of eye rotation per axis, the median over a
-  perturbed robot's calibration run, as large as the vision's own error once its centre is known). The transients' rows,
-  rotation alone, use :data:`VISION_ROTATION_SIGMA_RAD`, measured with the encoders' effect inside: on
-  a perturbed robot's calibration run (59 settled postures against the truth) RMS 0.019°, 0.034°,
-  0.030° about the eye's x, y, z.
+  perturbed robot's calibration run). Beyond that, the settled eye rests 0.008° per axis from the
+  statics at its window's spindle angles (:data:`SETTLED_ROTATION_SIGMA_RAD`; its causes not
+  separated: the eye may creep within the extraction's tolerance, an encoder toggle in the window):
+  measured at the truth on five perturbed robots' calibration runs, ``rotation − B·centre`` (what the
+  vision's coupling leaves of its error, 0.008°) had 0.013–0.015° per axis, where the vision and the
+  encoders give 0.011°). The transients' rows, rotation alone, use :data:`VISION_ROTATION_SIGMA_RAD`,
+  measured with the encoders' effect inside: on a perturbed robot's calibration run (59 settled
+  postures against the truth) RMS 0.019°, 0.034°, 0.030° about the eye's x, y, z.
 - **Currents**: Present Current in units of 2.69 mA, and between current and tension the motor
   model's Coulomb friction (:mod:`eye_plant_sim.motor`). A servo at rest holds its load with a
   friction anywhere in its band ``±τc``; it sits at the band's limit against its last motion only
@@ -70,23 +75,19 @@ from eye_plant_sim import so3
 VISION_POSE_SIGMA = np.concatenate([np.radians([0.0076, 0.0309, 0.0309]), [0.160e-3, 0.133e-3, 0.092e-3]])
 #: Their mean, the estimator's bias, in the same order (module doc).
 VISION_POSE_MEAN = np.concatenate([np.radians([-0.0003, -0.0041, -0.0021]), [-0.036e-3, -0.030e-3, 0.039e-3]])
-#: Their correlation, in the same order (module doc).
-VISION_POSE_CORRELATION = np.array([
-    [1.00, 0.01, 0.12, 0.13, -0.04, 0.18],
-    [0.01, 1.00, -0.11, -0.14, 0.96, 0.45],
-    [0.12, -0.11, 1.00, 0.96, -0.13, 0.12],
-    [0.13, -0.14, 0.96, 1.00, -0.16, -0.01],
-    [-0.04, 0.96, -0.13, -0.16, 1.00, 0.41],
-    [0.18, 0.45, 0.12, -0.01, 0.41, 1.00]])
-#: Covariance of the free-pose error per posture about its mean, (rad, rad, rad, m, m, m)².
-VISION_POSE_COVARIANCE = VISION_POSE_CORRELATION * np.outer(VISION_POSE_SIGMA, VISION_POSE_SIGMA)
+#: Their variances, the fit's weights, in the same order (module doc: the rotation's coupling to the centre is
+#: measured and left out of the weights).
+VISION_POSE_VARIANCE = VISION_POSE_SIGMA ** 2
 #: Fraction of the free-pose error that a posture shares with views near it, and the eye rotation over which
 #: that share decays, ``exp(−Δ/ℓ)`` (deg): the error is a smooth function of the view besides its local part.
-VISION_SHARED_FRACTION = 0.39
-VISION_CORRELATION_DEG = 12.5
+VISION_SHARED_FRACTION = 0.34
+VISION_CORRELATION_DEG = 9.6
 #: Standard deviation of the orientation alone, with the encoders' effect, rad, about the eye's x, y, z
 #: (the transients' rows).
 VISION_ROTATION_SIGMA_RAD = np.radians([0.019, 0.034, 0.030])
+#: Standard deviation of a settled posture's eye orientation about the statics at its window's spindle angles, rad,
+#: per axis, beyond the encoders' rounding (module doc).
+SETTLED_ROTATION_SIGMA_RAD = np.radians(0.008)
 #: Standard deviation of a spindle angle read from Present Position at rest, rad: ±½ pulse, uniform.
 ENCODER_SIGMA_RAD = units.RAD_PER_PULSE / np.sqrt(12.0)
 

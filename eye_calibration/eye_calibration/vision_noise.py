@@ -6,10 +6,10 @@ On the nominal robot, at the posture set's orientations (its co-contracted twins
 views), the offline camera renders each posture and the free-pose pipeline estimates it
 (:func:`eye_calibration.procedure.vision_pose_errors`). From the errors:
 
-- their mean and covariance per posture (:data:`~eye_calibration.sensors.VISION_POSE_MEAN`,
-  :data:`~eye_calibration.sensors.VISION_POSE_COVARIANCE`), with the rotation's standard deviation once the
-  centre's error is known;
-- what two views share, in the whitened errors ``w = L⁻¹ (e − mean)``: ``E[w_i · w_j] / 6``. The posture set's
+- their mean and standard deviation per posture (:data:`~eye_calibration.sensors.VISION_POSE_MEAN`,
+  :data:`~eye_calibration.sensors.VISION_POSE_SIGMA`), their correlation, and the rotation's standard
+  deviation once the centre's error is known (the coupling the fit leaves out of its weights);
+- what two views share, in the normalised errors ``w = (e − mean) / σ``: ``E[w_i · w_j] / 6``. The posture set's
   grid is 8° apart, so the share at short range is measured on each posture turned by a small angle
   (:data:`SMALL_TURNS_DEG`, about a random axis): that is the shared fraction ``a``
   (:data:`~eye_calibration.sensors.VISION_SHARED_FRACTION`). Its decay ``exp(−Δ/ℓ)`` is fitted to the
@@ -28,7 +28,7 @@ from eye_description.description import EyeDescription
 
 from .postures import posture_set
 from .procedure import vision_pose_errors
-from .sensors import VISION_POSE_COVARIANCE, VISION_POSE_MEAN, vision_view_correlation
+from .sensors import VISION_POSE_MEAN, VISION_POSE_SIGMA, vision_view_correlation
 
 #: Turns (deg) of each posture at which the short-range share is measured.
 SMALL_TURNS_DEG = (0.2, 1.0, 2.0, 4.0)
@@ -38,8 +38,8 @@ DECAY_FIT_DEG = 35.0
 BANDS_DEG = ((0.0, 13.0), (13.0, 25.0), (25.0, 180.0))
 
 
-def _whitened(errors: np.ndarray) -> np.ndarray:
-    return np.linalg.solve(np.linalg.cholesky(VISION_POSE_COVARIANCE), (errors - VISION_POSE_MEAN).T).T
+def _normalised(errors: np.ndarray) -> np.ndarray:
+    return (errors - VISION_POSE_MEAN) / VISION_POSE_SIGMA
 
 
 def measure(nominal: EyeDescription, frames: int, seed: int = 0) -> dict:
@@ -52,7 +52,7 @@ def measure(nominal: EyeDescription, frames: int, seed: int = 0) -> dict:
     covariance = np.cov(errors.T)
     given = covariance[:3, :3] - covariance[:3, 3:] @ np.linalg.solve(covariance[3:, 3:], covariance[3:, :3])
     scale = np.concatenate([np.full(3, np.degrees(1.0)), np.full(3, 1e3)])
-    whitened = _whitened(errors)
+    normalised = _normalised(errors)
     axes = np.random.default_rng(seed).normal(size=(len(rotations), 3))
     axes /= np.linalg.norm(axes, axis=1, keepdims=True)
     nearby = {}
@@ -60,10 +60,10 @@ def measure(nominal: EyeDescription, frames: int, seed: int = 0) -> dict:
         turned = Rotation.from_rotvec(np.radians(turn_deg) * axes).as_matrix() @ rotations
         turned_errors = vision_pose_errors(nominal, nominal, turned, frames)
         if len(turned_errors) == len(rotations):
-            nearby[turn_deg] = float(np.mean(whitened * _whitened(turned_errors)))
+            nearby[turn_deg] = float(np.mean(normalised * _normalised(turned_errors)))
     shared_fraction = float(np.mean(list(nearby.values())))
     pairs = np.triu_indices(len(rotations), 1)
-    products = np.mean(whitened[pairs[0]] * whitened[pairs[1]], axis=1)
+    products = np.mean(normalised[pairs[0]] * normalised[pairs[1]], axis=1)
     separation_deg = np.degrees((Rotation.from_matrix(rotations[pairs[0]]).inv()
                                  * Rotation.from_matrix(rotations[pairs[1]])).magnitude())
     near = separation_deg < DECAY_FIT_DEG
@@ -78,7 +78,7 @@ def measure(nominal: EyeDescription, frames: int, seed: int = 0) -> dict:
             "sd_deg_mm": (errors.std(axis=0, ddof=1) * scale).tolist(),
             "correlation": np.round(np.corrcoef(errors.T), 3).tolist(),
             "rotation_sd_given_centre_deg": np.degrees(np.sqrt(np.diag(given))).tolist(),
-            "stated_covariance_mean_square": float(np.mean(whitened ** 2)),
+            "stated_variance_mean_square": float(np.mean(normalised ** 2)),
             "shared_by_small_turn": {f"{turn:g}_deg": value for turn, value in nearby.items()},
             "shared_fraction": shared_fraction, "correlation_length_deg": float(decay.x[0]),
             "shared_by_separation": bands}

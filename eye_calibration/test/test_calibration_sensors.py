@@ -47,19 +47,19 @@ def test_vision_model_predicts_the_pipeline_on_a_robot_whose_camera_and_panel_ar
 
 
 def test_the_free_pose_error_is_one_error_in_rotation_and_centre_shared_by_nearby_views(description):
-    """Measured over the posture set on the nominal robot (eye-calibrate vision-noise, single frames): the free
-    pose's rotation error about the eye's y and z follows its camera centre's error along the panel's x and y (a
-    turn of the camera and a shift across the view move the image almost alike), as VISION_POSE_COVARIANCE
-    states; the stated mean and covariance explain the errors; and postures share them as
-    vision_view_correlation says for their separation."""
+    """Measured over the posture set on the nominal robot (eye-calibrate vision-noise, single frames): the stated
+    mean and standard deviations explain the free pose's errors; postures share them as vision_view_correlation
+    says for their separation; and the rotation's error about the eye's y and z follows the camera centre's
+    along the panel's x and y (a turn of the camera and a shift across the view move the image almost alike:
+    the coupling the fit leaves out of its weights, sensors module doc)."""
     measured = measure(description, frames=1)
     correlation = np.array(measured["correlation"])
     assert correlation[1, 4] > 0.8 and correlation[2, 3] > 0.8
     # Once the centre's error is known, the rotation's about y and z is less than half of what it is alone.
     given = np.array(measured["rotation_sd_given_centre_deg"])
     assert np.all(given[1:] < np.array(measured["sd_deg_mm"])[1:3] / 2)
-    assert 0.5 < measured["stated_covariance_mean_square"] < 2.0
-    # Nearby views share about two fifths, within 13° about a fifth, beyond 25° nothing: averaging nearby
+    assert 0.5 < measured["stated_variance_mean_square"] < 2.0
+    # Nearby views share about a third, within 13° about a fifth, beyond 25° nothing: averaging nearby
     # postures does not shrink it.
     assert measured["shared_fraction"] == pytest.approx(VISION_SHARED_FRACTION, abs=0.1)
     assert VISION_CORRELATION_DEG / 2 < measured["correlation_length_deg"] < 2 * VISION_CORRELATION_DEG
