@@ -609,9 +609,12 @@ def write_mismatched_robot(seed: int, path: Path) -> None:
 
 
 #: The mismatched robot's planner plans with the margins of an uncertain model, as ``eye-plan batch
-#: --uncertainty-z 2 --margin-n 1`` (eye_controller README): without them, its cables went below the minimum.
-UNCERTAIN_MODEL_MARGINS = {"uncertainty_z": 2.0, "equilibrium_margin_n": EQUILIBRIUM_MARGIN_N + 1.0,
-                           "tension_margin_n": PlannerConfig.tension_margin_n + 1.0}
+#: --uncertainty-z 2 --margin-n 1.5`` (eye_controller README): without them, its cables went below the minimum;
+#: with 1 N, the closed loop on two of five perturbed robots still did.
+UNCERTAIN_MODEL_MARGIN_N = 1.5
+UNCERTAIN_MODEL_MARGINS = {"uncertainty_z": 2.0,
+                           "equilibrium_margin_n": EQUILIBRIUM_MARGIN_N + UNCERTAIN_MODEL_MARGIN_N,
+                           "tension_margin_n": PlannerConfig.tension_margin_n + UNCERTAIN_MODEL_MARGIN_N}
 
 
 def mismatched_robot(options: DemoOptions) -> Path:
