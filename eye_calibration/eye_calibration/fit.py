@@ -53,6 +53,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from scipy.linalg import block_diag, solve_triangular
@@ -180,11 +181,11 @@ class StaticResiduals:
         self.tension_sigma_n = current_tension_sigma_n(nominal, self.data.approach)
         #: Each sensor block's standard deviation relative to the stated one (variance components, module doc).
         self.scale = {"pose": np.ones(1), "tension": np.ones(1)}
-        self.pose_whitening = self._pose_whitening()
         #: Readings whose approach the fit took as unknown (:meth:`release_approach`).
         self.released_approaches = 0
 
-    def _pose_whitening(self) -> np.ndarray:
+    @cached_property
+    def pose_whitening(self) -> np.ndarray:
         """``L`` (6P, 6P), lower triangular, with ``L Lᵀ`` the covariance of the stacked vision residuals
         (:mod:`eye_calibration.sensors`): the free pose's, per component and shared between nearby views
         (:func:`~eye_calibration.sensors.vision_view_correlation` ⊗ ``diag(VISION_POSE_VARIANCE)``); and per
@@ -201,10 +202,7 @@ class StaticResiduals:
         turns = []
         for axis in np.eye(3):
             turned = rotations @ so3.exp(SENSITIVITY_STEP_RAD * axis)
-            reported, centres = self.vision.predict(turned, calibration.value("camera.mount_rotation"),
-                                                    calibration.value("panel.rotation_correction"),
-                                                    calibration.value("panel.position_correction"))
-            turns.append((self._pose_residual(reported, centres) - base) / SENSITIVITY_STEP_RAD)
+            turns.append((self._pose_residual(*self._report(calibration, turned)) - base) / SENSITIVITY_STEP_RAD)
         turn = np.stack(turns, axis=-1)
         local = (ENCODER_SIGMA_RAD ** 2 * sensitivity @ np.swapaxes(sensitivity, -1, -2)
                  + SETTLED_ROTATION_SIGMA_RAD ** 2 * turn @ np.swapaxes(turn, -1, -2))
@@ -242,11 +240,13 @@ class StaticResiduals:
         rotations, _ = rest_orientation(model, spindle,
                                         self.vision.true_orientation(self.data.vision_rotations, calibration)
                                         if start is None else start)
-        tensions = model.tensions(rotations, spindle)
-        reported, centres = self.vision.predict(rotations, calibration.value("camera.mount_rotation"),
-                                                calibration.value("panel.rotation_correction"),
-                                                calibration.value("panel.position_correction"))
-        return rotations, tensions, reported, centres
+        return (rotations, model.tensions(rotations, spindle)) + self._report(calibration, rotations)
+
+    def _report(self, calibration: Calibration, rotations: np.ndarray):
+        """What the vision reports for eye orientations (P, 3, 3) under ``calibration``'s camera and panel."""
+        return self.vision.predict(rotations, calibration.value("camera.mount_rotation"),
+                                   calibration.value("panel.rotation_correction"),
+                                   calibration.value("panel.position_correction"))
 
     def _pose_errors(self, calibration: Calibration, start: np.ndarray | None = None,
                      spindle: np.ndarray | None = None):

@@ -150,8 +150,7 @@ def vision_view_correlation(rotations: np.ndarray) -> np.ndarray:
     diagonal, ``a exp(−Δ/ℓ)`` between two postures ``Δ`` apart (:data:`VISION_SHARED_FRACTION`,
     :data:`VISION_CORRELATION_DEG`; module doc)."""
     rotations = np.asarray(rotations, dtype=float)
-    relative = np.einsum("pji,qjk->pqik", rotations, rotations)
-    cosine = np.clip((np.trace(relative, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    cosine = np.clip((np.einsum("pij,qij->pq", rotations, rotations) - 1.0) / 2.0, -1.0, 1.0)   # tr(R_pᵀ R_q)
     shared = VISION_SHARED_FRACTION * np.exp(-np.degrees(np.arccos(cosine)) / VISION_CORRELATION_DEG)
     return shared + (1.0 - VISION_SHARED_FRACTION) * np.eye(len(rotations))
 

@@ -61,6 +61,8 @@ def measure(nominal: EyeDescription, frames: int, seed: int = 0) -> dict:
         turned_errors = vision_pose_errors(nominal, nominal, turned, frames)
         if len(turned_errors) == len(rotations):
             nearby[turn_deg] = float(np.mean(normalised * _normalised(turned_errors)))
+    if not nearby:
+        raise ValueError(f"the markers were lost at a posture turned by each of {SMALL_TURNS_DEG} deg")
     shared_fraction = float(np.mean(list(nearby.values())))
     pairs = np.triu_indices(len(rotations), 1)
     products = np.mean(normalised[pairs[0]] * normalised[pairs[1]], axis=1)

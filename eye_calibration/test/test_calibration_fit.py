@@ -13,7 +13,7 @@ from eye_calibration.fit import (DATA_RANK_TOLERANCE, FRAME_CONSTRAINTS, Calibra
                                  StaticResiduals, _forward_difference, _true_change, calibrate, calibration_from,
                                  fit_parameters, identifiability)
 from eye_calibration.recording import SettledPosture
-from eye_calibration.sensors import (CURRENT_TENSION_SIGMA_N, VISION_POSE_SIGMA, VisionModel,
+from eye_calibration.sensors import (CURRENT_TENSION_SIGMA_N, VISION_POSE_MEAN, VISION_POSE_SIGMA, VisionModel,
                                      friction_tension_n)
 from eye_controller.plant_models import PlantModels
 from eye_description.calibration import apply_calibration, nominal_calibration
@@ -48,7 +48,7 @@ def _settled_postures(description, truth, rng, grid_deg=12):
     reported, centres = VisionModel(description.camera, description.panel).predict(
         rest, truth.value("camera.mount_rotation"), truth.value("panel.rotation_correction"),
         truth.value("panel.position_correction"))
-    pose_noise = rng.normal(size=(len(rest), 6)) * VISION_POSE_SIGMA
+    pose_noise = VISION_POSE_MEAN + rng.normal(size=(len(rest), 6)) * VISION_POSE_SIGMA
     noise = Rotation.from_rotvec(pose_noise[:, :3]).as_matrix()
     approach = rng.choice([-1.0, 1.0], size=tensions.shape)
     gain = np.asarray(truth.value("muscles.current_to_tension"))
