@@ -17,14 +17,17 @@ Topics (relative names; SI units, angles in rad, frame ``head``)
 - publishes ``eye/motor_trajectory`` (trajectory_msgs/JointTrajectory): the plan's knots, joint
   names MR…IO, positions = spindle goal angles (rad), **linear between points** (no velocities
   given, which the driver interpolates linearly), ``header.stamp`` zero (start on arrival) or now
-  plus ``start_delay_s``;
+  plus ``start_delay_s``; a plan is sent only while a driver's reader is matched to that topic, else
+  refused as ``no_driver`` (a plan no motor hears is not an accepted saccade: a driver on another
+  machine matches seconds after discovery, and the volatile topic drops what came before);
 - publishes ``eye/planner/status`` (diagnostic_msgs/DiagnosticStatus) for every target: level
   OK (accepted) or WARN (refused); ``message`` "accepted" or "refused: <reason>"; values
   ``accepted``, ``reason``, ``detail``, ``predicted_duration_ms``, ``plan_time_ms`` and the
   costs; refusals are also logged;
 - publishes ``/diagnostics`` (DiagnosticArray) once a wall second with the counts of accepted,
   refused and bad messages, and of the closed loop's landings, corrective saccades and adaptation
-  updates.
+  updates; its message is "ready" once the node has the eye state and a matched driver, else what it
+  waits for.
 
 **The model** (``calibration_file``): the planner plans with the nominal description, or with a
 believed calibration overlay applied (``eye-calibrate`` writes one), loaded and checked by
@@ -458,6 +461,12 @@ class SaccadePlannerNode(Node):
             self.get_logger().error(str(error))
             self._publish_status(None, str(error), reason="unsafe_command", aim=aim)
             return False
+        if self._trajectory_pub.get_subscription_count() == 0:
+            self.counts["refused"] += 1
+            detail = "no driver's reader matched on eye/motor_trajectory: the plan would reach no motor"
+            self.get_logger().warning(f"target refused: {detail}")
+            self._publish_status(None, detail, reason="no_driver", aim=aim)
+            return False
         start = self._plan_start(stamp_ns)
         self._trajectory_pub.publish(joint_trajectory(MUSCLES, times, commands, start))
         self._last_target = self._plant.equilibrium(plan.target)
@@ -548,9 +557,10 @@ class SaccadePlannerNode(Node):
         self._status_pub.publish(diagnostics.status("saccade_planner", "eye", level, message, values))
 
     def _publish_diagnostics(self) -> None:
-        ready = self._orientation is not None
-        status = diagnostics.status("saccade_planner: counts", "eye", OK if ready else WARN,
-                                    "ready" if ready else "waiting for the eye state on eye/orientation",
+        waiting = ("the eye state on eye/orientation" if self._orientation is None else
+                   "a driver on eye/motor_trajectory" if self._trajectory_pub.get_subscription_count() == 0 else None)
+        status = diagnostics.status("saccade_planner: counts", "eye", WARN if waiting else OK,
+                                    f"waiting for {waiting}" if waiting else "ready",
                                     {**self.counts, **self._loop.counts,
                                      "adaptation_updates": self._loop.adaptation.updates})
         array = DiagnosticArray(status=[status])

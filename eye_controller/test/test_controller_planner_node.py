@@ -82,6 +82,41 @@ def values(status) -> dict:
     return {kv.key: kv.value for kv in status.values}
 
 
+def test_a_plan_no_driver_hears_is_refused_and_the_planner_says_what_it_waits_for(ros_run, ros_node, wait_for):
+    """With the eye state but no reader matched on eye/motor_trajectory the planner is not ready and refuses a
+    target as no_driver (the trajectory would reach no motor); once a driver's reader matches, it is ready and plans."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+    from trajectory_msgs.msg import JointTrajectory
+
+    ros_run("eye_controller", "saccade_planner")
+    statuses, readiness = [], []
+    ros_node.create_subscription(DiagnosticStatus, "eye/planner/status", statuses.append, 10)
+    ros_node.create_subscription(DiagnosticArray, "/diagnostics", lambda array: readiness.extend(
+        status.message for status in array.status if status.name == "saccade_planner: counts"), 10)
+    orientation_pub = ros_node.create_publisher(QuaternionStamped, "eye/orientation", 10)
+    gaze_pub = ros_node.create_publisher(Vector3Stamped, "eye/target_gaze", 10)
+    wait_for(lambda: ros_node.count_subscribers("eye/target_gaze") > 0 and ros_node.count_subscribers("eye/orientation")
+             > 0 and ros_node.count_publishers("eye/planner/status") > 0, TIMEOUT_S, "the planner's topics")
+
+    def waiting_for(message):
+        orientation_pub.publish(quaternion_msg([0.0, 0.0, 0.0, 1.0]))
+        return readiness and readiness[-1] == message
+
+    wait_for(lambda: waiting_for("waiting for a driver on eye/motor_trajectory"), TIMEOUT_S, "the planner's readiness")
+    gaze_pub.publish(gaze_msg([math.cos(0.1), math.sin(0.1), 0.0]))
+    wait_for(lambda: statuses, TIMEOUT_S, "the refusal of a plan no driver hears")
+    refused = values(statuses.pop(0))
+    assert refused["accepted"] == "false" and refused["reason"] == "no_driver" and "no motor" in refused["detail"]
+
+    trajectories = []
+    ros_node.create_subscription(JointTrajectory, "eye/motor_trajectory", trajectories.append, 10)
+    wait_for(lambda: waiting_for("ready"), TIMEOUT_S, "the planner ready once a driver's reader matched")
+    gaze_pub.publish(gaze_msg([math.cos(0.1), math.sin(0.1), 0.0]))
+    wait_for(lambda: statuses and trajectories, TIMEOUT_S, "a plan and its trajectory")
+    assert values(statuses[0])["accepted"] == "true" and len(trajectories[0].points) > 1
+
+
 def test_planner_node_plans_refuses_and_keeps_running(ros_run, probe, wait_for, tmp_path):
     node = ros_run("eye_controller", "saccade_planner")
     wait_for(lambda: probe.count_subscribers("eye/target_gaze") > 0 and probe.count_subscribers("eye/orientation") > 0,

@@ -427,9 +427,10 @@ class Conductor(Node):
         return self.reached_ns * 1e-9 if self.lockstep else self.get_clock().now().nanoseconds * 1e-9
 
     def wait_for_planner(self, timeout_s: float = 60.0) -> None:
-        """Spin until the planner's diagnostics say it has the eye state, so no target meets a planner
-        that has not heard the plant yet (it would refuse it as ``invalid_start``)."""
-        self._spin(lambda: self.planner_ready, timeout_s, "the planner to receive the eye state")
+        """Spin until the planner's diagnostics say it is ready (it has the eye state and a driver's reader is
+        matched to its trajectories), so no target meets a planner that has not heard the plant yet or whose
+        plan no motor would hear (it would refuse it as ``invalid_start`` or ``no_driver``)."""
+        self._spin(lambda: self.planner_ready, timeout_s, "the planner to receive the eye state and match a driver")
 
         def planner_hears_targets() -> bool:  # DDS matches the two ends apart: this writer has to match its reader
             readers = self.get_subscriptions_info_by_topic(self.targets.topic_name)
